@@ -1,0 +1,148 @@
+"""The three component contracts a plugin implements: Detector, EnvPlugin and PolicyPlugin.
+
+They are deliberately small. A detector is a scikit-learn-style estimator:
+hyperparameters in ``__init__``, ``fit`` learns attributes whose names end in
+``_``, and ``score`` returns per-step failure scores. Calibration (conformal
+thresholds) is *not* a detector's job: the harness calibrates every detector
+the same way so comparisons are fair. Run
+:func:`harness.testing.check_detector` on a new detector before publishing it.
+"""
+
+from __future__ import annotations
+
+import abc
+import copy
+import inspect
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkable
+
+import numpy as np
+
+from harness.data import RolloutSet
+from harness.errors import MonitorUnavailableError, NotFittedError
+
+if TYPE_CHECKING:
+    import gymnasium
+
+
+@dataclass
+class StepRecord:
+    """What a policy exposes about one step, besides the action it returns.
+
+    ``state_emb`` and ``action_emb`` are 1-D embeddings of what the policy saw
+    and what it decided; ``latent`` is an optional extra feature (SAFE's input);
+    ``sampled_chunks[N, H, A]`` are optional extra action chunks sampled for the
+    same observation (for sample-consistency detectors such as STAC).
+    """
+
+    action: np.ndarray
+    state_emb: np.ndarray
+    action_emb: np.ndarray
+    latent: np.ndarray | None = None
+    sampled_chunks: np.ndarray | None = None
+
+
+@runtime_checkable
+class Monitor(Protocol):
+    """A streaming detector for a control loop: one score per step, no look-ahead."""
+
+    def reset(self) -> None:
+        """Forget the current episode."""
+
+    def update(self, record: StepRecord) -> float:
+        """Consume one step and return its failure score."""
+
+
+class Detector(abc.ABC):
+    """Base class of failure detectors.
+
+    Subclasses set :attr:`requires`, take every hyperparameter as an explicit
+    ``__init__`` keyword stored under the same name, and implement
+    :meth:`fit` and :meth:`score`. ``score`` must call
+    :meth:`_check_fitted` and :meth:`_check_rollouts` first.
+    """
+
+    #: Rollout fields the detector reads, e.g. ``("action_emb",)``.
+    requires: ClassVar[tuple[str, ...]] = ()
+
+    @abc.abstractmethod
+    def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
+        """Learn from training rollouts (successes and failures); return ``self``."""
+
+    @abc.abstractmethod
+    def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
+        """Per-step failure scores: one float array of length T per rollout, higher = more likely to fail."""
+
+    def monitor(self) -> Monitor:
+        """A streaming :class:`Monitor` of this fitted detector, for detectors that offer one."""
+        raise MonitorUnavailableError(f"{type(self).__name__} has no streaming monitor")
+
+    # -- scikit-learn-style plumbing ------------------------------------------------------------
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        signature = inspect.signature(cls.__init__)
+        return [name for name, parameter in signature.parameters.items()
+                if name != "self" and parameter.kind not in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD)]
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor parameters, read back from attributes of the same name."""
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def clone(self) -> Self:
+        """An unfitted detector with the same parameters."""
+        return type(self)(**copy.deepcopy(self.get_params()))
+
+    def is_fitted(self) -> bool:
+        """True once :meth:`fit` has set a learned attribute (a public name ending in ``_``)."""
+        return any(name.endswith("_") and not name.startswith("_") for name in vars(self))
+
+    def _check_fitted(self) -> None:
+        if not self.is_fitted():
+            raise NotFittedError(f"{type(self).__name__} is not fitted yet: call fit(train) before score()")
+
+    def _check_rollouts(self, rollouts: RolloutSet) -> None:
+        if not isinstance(rollouts, RolloutSet):
+            raise TypeError(f"{type(self).__name__} takes a RolloutSet, got {type(rollouts).__name__}")
+        rollouts.require(self.requires, by=type(self).__name__)
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({params})"
+
+
+class EnvPlugin(abc.ABC):
+    """Builds the environments of one simulator.
+
+    ``make`` returns a ``gymnasium.Env`` whose ``info`` has a boolean
+    ``"success"`` on every step, and whose observations are dicts with
+    ``state`` (proprioception) and ``env_state`` (object and goal poses).
+    """
+
+    @abc.abstractmethod
+    def make(self, task: str, *, seed: int, **options: Any) -> gymnasium.Env:
+        """A ready environment for ``task``, seeded with ``seed``."""
+
+
+class PolicyPlugin(abc.ABC):
+    """A policy that acts and exposes what it computed while acting.
+
+    After every :meth:`act`, :meth:`last_record` returns the
+    :class:`StepRecord` of that step, from which the collector builds a
+    :class:`~harness.data.Rollout`. ``exec_horizon`` is how many steps of a
+    predicted chunk are executed before the next prediction (None if the
+    policy predicts single actions).
+    """
+
+    exec_horizon: int | None = None
+
+    @abc.abstractmethod
+    def reset(self, seed: int) -> None:
+        """Start a new episode with the given seed."""
+
+    @abc.abstractmethod
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The action for observation ``obs``."""
+
+    @abc.abstractmethod
+    def last_record(self) -> StepRecord:
+        """The :class:`StepRecord` of the latest :meth:`act`."""

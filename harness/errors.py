@@ -1,0 +1,37 @@
+"""Every error failbench raises on purpose, in one place (data-layer errors are re-exported)."""
+
+from __future__ import annotations
+
+from harness.data.errors import FailbenchDataError, MissingFieldError, RolloutValidationError, StoreError
+
+__all__ = [
+    "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError", "MonitorUnavailableError",
+    "NotFittedError", "PluginUnavailableError", "RolloutValidationError", "StoreError", "UnknownPluginError",
+]
+
+
+class FailbenchError(Exception):
+    """Base class of failbench's non-data errors."""
+
+
+class UnknownPluginError(FailbenchError, KeyError):
+    """No plugin is registered under the requested id."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
+class DuplicatePluginError(FailbenchError):
+    """Two plugins registered the same id; the message names both sources."""
+
+
+class PluginUnavailableError(FailbenchError, ImportError):
+    """A registered plugin cannot be used here: a dependency is missing or its code fails to import."""
+
+
+class NotFittedError(FailbenchError, RuntimeError):
+    """A detector was asked to score before it was fitted."""
+
+
+class MonitorUnavailableError(FailbenchError):
+    """The detector offers no streaming monitor."""

@@ -1,0 +1,92 @@
+"""The plugin interface: every pluggy hookspec of failbench, gathered in this one module.
+
+A plugin is any importable module (or object) that implements some of these
+hooks with :data:`hookimpl`. It is found through the ``failbench`` entry-point
+group, the same way for built-in and third-party plugins::
+
+    # pyproject.toml of a third-party package
+    [project.entry-points.failbench]
+    my_detectors = "my_package.failbench_plugin"
+
+    # my_package/failbench_plugin.py
+    from harness.plugins import PluginSpec, hookimpl
+
+    @hookimpl
+    def failbench_register_detectors():
+        return [PluginSpec("my-detector", "my_package.detector:MyDetector", requires=("action_emb",))]
+
+Keep the plugin module light: ``target`` is a ``"module:attribute"`` string
+that is imported only when the plugin is used, so listing plugins never
+imports torch, sapien or lerobot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import pluggy
+
+PROJECT_NAME = "failbench"
+#: The entry-point group plugins register under.
+ENTRY_POINT_GROUP = "failbench"
+#: The registry kinds, with the hook that fills each.
+KIND_HOOKS: dict[str, str] = {
+    "detectors": "failbench_register_detectors",
+    "envs": "failbench_register_envs",
+    "policies": "failbench_register_policies",
+}
+
+hookspec = pluggy.HookspecMarker(PROJECT_NAME)
+hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
+
+
+@dataclass(frozen=True)
+class PluginSpec:
+    """What a plugin offers under one id.
+
+    Attributes:
+        id: the registry id: ``tri-info`` for a detector, ``simulator:Task``
+            for an environment, ``lerobot-act`` for a policy.
+        target: the factory, as ``"module:attribute"`` (imported lazily) or
+            the object itself. A detector or policy factory is called with the
+            user's parameters; an environment factory builds an
+            :class:`~harness.contracts.EnvPlugin` whose ``make`` gets the task.
+        requires: rollout fields a detector needs (``action_emb``,
+            ``sampled_chunks``, ...), shown by ``failbench list``.
+        dependencies: importable module names the plugin needs (``torch``,
+            ``sapien``); checked without importing them.
+        summary: one line for ``failbench list``.
+        defaults: keyword arguments passed to the factory unless overridden.
+    """
+
+    id: str
+    target: str | Callable[..., Any]
+    requires: tuple[str, ...] = ()
+    dependencies: tuple[str, ...] = ()
+    summary: str = ""
+    defaults: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.id, str) or not self.id or self.id != self.id.strip():
+            raise ValueError(f"plugin id must be a non-empty string without surrounding spaces, got {self.id!r}")
+        if isinstance(self.target, str) and ":" not in self.target:
+            raise ValueError(f"plugin {self.id!r}: target must look like 'module:attribute', got {self.target!r}")
+        object.__setattr__(self, "requires", tuple(self.requires))
+        object.__setattr__(self, "dependencies", tuple(self.dependencies))
+
+
+@hookspec
+def failbench_register_detectors() -> list[PluginSpec]:
+    """Return the detectors this plugin provides (objects with ``fit``/``score``, see ``harness.contracts``)."""
+
+
+@hookspec
+def failbench_register_envs() -> list[PluginSpec]:
+    """Return the environments this plugin provides, one spec per ``simulator:Task`` id."""
+
+
+@hookspec
+def failbench_register_policies() -> list[PluginSpec]:
+    """Return the policies this plugin provides."""

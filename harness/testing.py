@@ -1,0 +1,206 @@
+"""Conformance checks for detector plugins, the counterpart of scikit-learn's ``check_estimator``.
+
+Plugin authors call it in their own tests::
+
+    from harness.testing import check_detector
+
+    def test_my_detector_conforms():
+        check_detector(MyDetector)          # a class, an instance or a registered id
+
+Each check raises ``AssertionError`` with a message naming the check.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from harness.contracts import Detector, StepRecord
+from harness.data import OPTIONAL_STEP_FIELDS, STEP_FIELDS, MissingFieldError, RolloutSet
+from harness.data.synthetic import make_synthetic_rollouts
+from harness.errors import MonitorUnavailableError, NotFittedError
+
+#: Tolerance for "the same numbers": single-episode against batch scores, monitor against batch scores.
+_TOLERANCE = {"rtol": 1e-5, "atol": 1e-6}
+
+
+def check_detector(detector: str | type[Detector] | Detector, *, seed: int = 0) -> list[str]:
+    """Run every conformance check on ``detector`` and return the names of the checks passed.
+
+    ``detector`` is a registered id, a :class:`Detector` subclass (built with
+    its defaults) or an instance (cloned, so it is left untouched). The data
+    are small synthetic RolloutSets with every optional field present and
+    episode lengths from 6 to 70 steps.
+    """
+    prototype = _instantiate(detector)
+    train = make_synthetic_rollouts(24, seed=seed, length=(30, 70), id_prefix="train")
+    test = make_synthetic_rollouts(8, seed=seed + 1, length=(6, 70), id_prefix="test")
+    checks: list[Callable[[Detector, RolloutSet, RolloutSet, int], None]] = [
+        check_requires_declared,
+        check_params_round_trip,
+        check_score_before_fit_raises,
+        check_fit_returns_self_and_keeps_params,
+        check_score_shapes_and_finite,
+        check_deterministic_under_seed,
+        check_scores_independent_of_batch,
+        check_missing_field_errors,
+        check_monitor_matches_score,
+    ]
+    for check in checks:
+        check(prototype, train, test, seed)
+    return [check.__name__ for check in checks]
+
+
+def _instantiate(detector: str | type[Detector] | Detector) -> Detector:
+    if isinstance(detector, str):
+        from harness import make_detector
+
+        detector = make_detector(detector)
+    elif inspect.isclass(detector):
+        detector = detector()
+    if not isinstance(detector, Detector):
+        raise TypeError(f"check_detector needs a harness.contracts.Detector, got {type(detector).__name__}")
+    return detector
+
+
+def _fail(check: str, message: str) -> AssertionError:
+    return AssertionError(f"check_detector[{check}]: {message}")
+
+
+def check_requires_declared(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """``requires`` is a tuple of known rollout field names."""
+    requires = type(prototype).requires
+    if not isinstance(requires, tuple) or not requires:
+        raise _fail("requires", f"{type(prototype).__name__}.requires must be a non-empty tuple of field names, "
+                                f"got {requires!r}")
+    unknown = [name for name in requires if name not in STEP_FIELDS]
+    if unknown:
+        raise _fail("requires", f"unknown field(s) {unknown}; rollout fields are {list(STEP_FIELDS)}")
+
+
+def check_params_round_trip(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Every ``__init__`` parameter is stored under its own name and survives ``clone``."""
+    try:
+        params = prototype.get_params()
+    except AttributeError as error:
+        raise _fail("params", f"an __init__ parameter is not stored as an attribute of the same name: {error}")
+    cloned = prototype.clone().get_params()
+    if _repr_params(cloned) != _repr_params(params):
+        raise _fail("params", f"clone() changed the parameters: {params} -> {cloned}")
+    if prototype.clone().is_fitted():
+        raise _fail("params", "a new detector already has learned attributes (names ending in '_'); "
+                              "__init__ must only store parameters")
+
+
+def check_score_before_fit_raises(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """``score`` on an unfitted detector raises :class:`NotFittedError`."""
+    try:
+        prototype.clone().score(test)
+    except NotFittedError:
+        return
+    except Exception as error:
+        raise _fail("not-fitted", f"score() before fit() raised {type(error).__name__}, expected NotFittedError")
+    raise _fail("not-fitted", "score() before fit() did not raise NotFittedError")
+
+
+def check_fit_returns_self_and_keeps_params(prototype: Detector, train: RolloutSet, test: RolloutSet,
+                                            seed: int) -> None:
+    """``fit`` returns the detector itself and leaves its parameters unchanged."""
+    detector = prototype.clone()
+    before = _repr_params(detector.get_params())
+    returned = detector.fit(train, seed=seed)
+    if returned is not detector:
+        raise _fail("fit", "fit() must return self")
+    if _repr_params(detector.get_params()) != before:
+        raise _fail("fit", "fit() changed constructor parameters; store learned state in attributes ending in '_'")
+    if not detector.is_fitted():
+        raise _fail("fit", "fit() set no learned attribute (a public name ending in '_')")
+
+
+def check_score_shapes_and_finite(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """``score`` returns one finite float array of length T per rollout."""
+    scores = prototype.clone().fit(train, seed=seed).score(test)
+    _check_score_list(scores, test, "scores")
+
+
+def _check_score_list(scores: Any, rollouts: RolloutSet, check: str) -> None:
+    if not isinstance(scores, list) or len(scores) != len(rollouts):
+        raise _fail(check, f"score() must return a list with one array per rollout ({len(rollouts)}), "
+                           f"got {type(scores).__name__} of length {len(scores) if hasattr(scores, '__len__') else '?'}")
+    for rollout_scores, info in zip(scores, rollouts.infos):
+        array = np.asarray(rollout_scores)
+        if array.shape != (info.length,):
+            raise _fail(check, f"episode {info.episode_id!r}: scores have shape {array.shape}, "
+                               f"expected ({info.length},)")
+        if not np.issubdtype(array.dtype, np.floating) or not np.isfinite(array).all():
+            raise _fail(check, f"episode {info.episode_id!r}: scores must be finite floats")
+
+
+def check_deterministic_under_seed(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Two detectors fitted with the same seed give identical scores."""
+    first = prototype.clone().fit(train, seed=seed).score(test)
+    second = prototype.clone().fit(train, seed=seed).score(test)
+    for a, b, info in zip(first, second, test.infos):
+        if not np.array_equal(a, b):
+            raise _fail("determinism", f"episode {info.episode_id!r}: scores differ between two fits with "
+                                       f"seed={seed} (max difference {np.max(np.abs(a - b)):.3g})")
+
+
+def check_scores_independent_of_batch(prototype: Detector, train: RolloutSet, test: RolloutSet,
+                                      seed: int) -> None:
+    """An episode's scores do not depend on which other episodes are scored with it."""
+    detector = prototype.clone().fit(train, seed=seed)
+    together = detector.score(test)
+    for index, info in enumerate(test.infos):
+        alone = detector.score(test[index:index + 1])[0]
+        if not np.allclose(alone, together[index], **_TOLERANCE):
+            raise _fail("batch-independence", f"episode {info.episode_id!r}: scores change when it is scored "
+                                              "alone rather than with other episodes")
+
+
+def check_missing_field_errors(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """``fit`` and ``score`` reject a set lacking a required optional field with :class:`MissingFieldError`."""
+    fitted = prototype.clone().fit(train, seed=seed)
+    for field_name in (name for name in type(prototype).requires if name in OPTIONAL_STEP_FIELDS):
+        stripped_train = RolloutSet(r.replace(**{field_name: None}) for r in train)
+        stripped_test = RolloutSet(r.replace(**{field_name: None}) for r in test)
+        for stage, call in (("fit", lambda: prototype.clone().fit(stripped_train, seed=seed)),
+                            ("score", lambda: fitted.score(stripped_test))):
+            try:
+                call()
+            except MissingFieldError as error:
+                if field_name not in str(error):
+                    raise _fail("missing-field", f"{stage}() error does not name the field {field_name!r}: "
+                                                 f"{error}")
+                continue
+            except Exception as error:
+                raise _fail("missing-field", f"{stage}() without {field_name!r} raised {type(error).__name__}: "
+                                             f"{error}; expected MissingFieldError (call self._check_rollouts)")
+            raise _fail("missing-field", f"{stage}() accepted rollouts without the required field {field_name!r}")
+
+
+def check_monitor_matches_score(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """If the detector offers a monitor, streaming one episode reproduces its batch scores."""
+    detector = prototype.clone().fit(train, seed=seed)
+    try:
+        monitor = detector.monitor()
+    except MonitorUnavailableError:
+        return
+    batch = detector.score(test)
+    for rollout, expected in zip(test, batch):
+        monitor.reset()
+        streamed = np.array([monitor.update(StepRecord(
+            action=rollout.actions[t], state_emb=rollout.state_emb[t], action_emb=rollout.action_emb[t],
+            latent=None if rollout.latent is None else rollout.latent[t],
+            sampled_chunks=None if rollout.sampled_chunks is None else rollout.sampled_chunks[t],
+        )) for t in range(rollout.length)])
+        if not np.allclose(streamed, expected, **_TOLERANCE):
+            raise _fail("monitor", f"episode {rollout.episode_id!r}: monitor.update() scores differ from score() "
+                                   f"(max difference {np.max(np.abs(streamed - expected)):.3g})")
+
+
+def _repr_params(params: dict[str, Any]) -> str:
+    return repr(sorted(params.items()))

@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# Idempotent set-up for failbench: Debian packages, the project virtualenv at .venv,
+# the pinned Python dependencies and an editable install of failbench itself.
+# A second run checks versions and a stamp file and reinstalls nothing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON=${PYTHON:-python3.11}
+VENV=.venv
+STAMP=$VENV/.failbench-setup-stamp
+PIP_LOG=.cache/setup-pip.log
+MESA_MIN_MAJOR=25
+
+log() { printf '[setup] %s\n' "$*"; }
+
+mesa_major() {
+    dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null | sed -E 's/^([0-9]+:)?([0-9]+).*/\2/' || true
+}
+
+ensure_apt_packages() {
+    local major
+    major=$(mesa_major)
+    if [[ -n "$major" && "$major" -ge $MESA_MIN_MAJOR ]] && dpkg-query -W libvulkan1 >/dev/null 2>&1; then
+        return
+    fi
+    if [[ $(id -u) -ne 0 ]]; then
+        echo "[setup] error: Mesa >= $MESA_MIN_MAJOR lavapipe (mesa-vulkan-drivers from bookworm-backports) is missing and this user cannot run apt-get; install it as root." >&2
+        exit 1
+    fi
+    log "installing Mesa lavapipe (Vulkan on the CPU, needed by SAPIEN) from bookworm-backports"
+    local source=/etc/apt/sources.list.d/debian.sources
+    if [[ -f $source ]] && ! grep -q 'bookworm-backports' "$source"; then
+        # Add the suite to the machine's existing Debian source rather than naming a mirror here.
+        sed -i -E '0,/^Suites:.*bookworm-updates/s//& bookworm-backports/' "$source"
+    fi
+    DEBIAN_FRONTEND=noninteractive apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1 >/dev/null
+    major=$(mesa_major)
+    if [[ -z "$major" || "$major" -lt $MESA_MIN_MAJOR ]]; then
+        echo "[setup] error: mesa-vulkan-drivers is at major version '${major:-none}', need >= $MESA_MIN_MAJOR" >&2
+        exit 1
+    fi
+}
+
+ensure_venv() {
+    if [[ ! -x $VENV/bin/python ]]; then
+        log "creating $VENV"
+        "$PYTHON" -m venv "$VENV"
+    fi
+    local wanted
+    wanted=$(cat requirements.lock pyproject.toml | sha256sum | cut -d' ' -f1)
+    if [[ -f $STAMP && $(cat "$STAMP") == "$wanted" ]]; then
+        return
+    fi
+    log "installing pinned dependencies into $VENV (first run: several minutes; log: $PIP_LOG)"
+    mkdir -p "$(dirname "$PIP_LOG")"
+    if ! { "$VENV/bin/python" -m pip install --disable-pip-version-check -r requirements.lock &&
+           "$VENV/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation -e .
+         } >"$PIP_LOG" 2>&1; then
+        tail -n 40 "$PIP_LOG" >&2
+        echo "[setup] error: pip failed; full log in $PIP_LOG" >&2
+        exit 1
+    fi
+    echo "$wanted" > "$STAMP"
+}
+
+ensure_apt_packages
+ensure_venv
+mkdir -p .cache/huggingface

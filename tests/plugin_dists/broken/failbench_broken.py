@@ -1,0 +1,1 @@
+raise ImportError("failbench_broken needs libimaginary, which is not installed")

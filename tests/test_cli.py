@@ -1,0 +1,92 @@
+"""The failbench command line, in process (typer's runner) and as the installed console script."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+import harness
+from harness.cli import app
+from harness.data import RolloutStore
+from harness.data.synthetic import make_synthetic_rollouts
+
+FAILBENCH = Path(sys.executable).parent / "failbench"
+runner = CliRunner()
+
+
+def _invoke(*args):
+    result = runner.invoke(app, list(args), env={"COLUMNS": "300"})
+    assert result.exit_code == 0, result.output
+    return " ".join(re.sub("[│┃]", " ", result.output).split())
+
+
+def _script(*args):
+    return subprocess.run([str(FAILBENCH), *args], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, COLUMNS="300"))
+
+
+def test_version_from_the_installed_script():
+    result = _script("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"failbench {harness.__version__}"
+    assert harness.__version__ == "0.1.0"
+
+
+def test_list_shows_every_kind():
+    output = _invoke("list")
+    assert all(kind in output for kind in ("detectors", "envs", "policies"))
+    assert "envs" in _invoke("list", "envs") and "policies" not in _invoke("list", "envs")
+
+
+def test_list_rejects_an_unknown_kind():
+    result = runner.invoke(app, ["list", "robots"])
+    assert result.exit_code == 2 and "kind must be one of" in result.output
+
+
+def test_inspect_summarises_sources_dims_and_failure_modes(tmp_path):
+    store = RolloutStore(tmp_path / "store", create=True)
+    store.extend(make_synthetic_rollouts(6, seed=0, policy="act", failure_rate=0.5))
+    store.extend(make_synthetic_rollouts(4, seed=1, policy="diffusion", action_emb_dim=64, domain="real",
+                                         failure_rate=0.25, id_prefix="d"))
+    output = _invoke("inspect", str(tmp_path / "store"))
+    assert "10 episodes" in output
+    assert "act synthetic:reach sim/synthetic 6 50%" in output
+    assert "diffusion synthetic:reach real 4 75%" in output
+    assert "drift 1, freeze 2" in output and "4x5x4" in output and " 64 " in output
+
+
+def test_export_then_import_through_the_cli(tmp_path):
+    store = RolloutStore(tmp_path / "store", create=True)
+    store.extend(make_synthetic_rollouts(3, seed=4, length=(10, 12)))
+    output = _invoke("export-lerobot", str(tmp_path / "store"), "--out", str(tmp_path / "ds"), "--fps", "15")
+    assert "exported 3 episode(s)" in output
+    output = _invoke("import-lerobot", str(tmp_path / "ds"), "--out", str(tmp_path / "back"))
+    assert "imported 3 episode(s)" in output
+    assert RolloutStore(tmp_path / "back").read().episode_ids == store.read().episode_ids
+    output = _invoke("import-lerobot", str(tmp_path / "ds"), "--out", str(tmp_path / "back"))
+    assert "imported 0 episode(s)" in output and "(3 already there)" in output
+
+
+def test_import_rejects_a_malformed_feature_mapping(tmp_path):
+    result = runner.invoke(app, ["import-lerobot", str(tmp_path), "--out", str(tmp_path / "s"), "--feature", "oops"])
+    assert result.exit_code == 2 and "FIELD=FEATURE" in result.output
+
+
+def test_errors_are_reported_without_a_traceback(tmp_path):
+    result = _script("inspect", str(tmp_path))
+    assert result.returncode == 2
+    assert "error:" in result.stdout and "not a failbench rollout store" in result.stdout
+    assert "Traceback" not in result.stdout + result.stderr
+
+
+def test_demo_runs_end_to_end_and_resumes(tmp_path):
+    first = _script("demo", "--out", str(tmp_path / "demo"))
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "round trip store -> LeRobot -> store: identical" in first.stdout
+    assert "60 episodes, 60 written this run" in first.stdout
+    second = _script("demo", "--out", str(tmp_path / "demo"))
+    assert second.returncode == 0 and "60 episodes, 0 written this run" in second.stdout

@@ -1,0 +1,154 @@
+"""Registries: third-party distributions found through entry points, broken and clashing plugins, laziness."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import harness
+from harness.data import Rollout, RolloutSet
+from harness.errors import DuplicatePluginError, PluginUnavailableError, UnknownPluginError
+from harness.plugins import PluginSpec
+from harness.registry import Registry
+from harness.testing import check_detector
+
+DISTS = Path(__file__).parent / "plugin_dists"
+FAILBENCH = Path(sys.executable).parent / "failbench"
+
+
+@pytest.fixture(scope="session")
+def installed(tmp_path_factory) -> dict[str, Path]:
+    """Each tiny distribution, pip-installed into its own target folder."""
+    root = tmp_path_factory.mktemp("plugin-site")
+    targets = {}
+    for name in ("toy", "broken", "clash"):
+        targets[name] = root / name
+        subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
+                        "--no-deps", "--no-build-isolation", "--no-index", "--target", str(targets[name]),
+                        str(DISTS / name)], check=True, capture_output=True)
+    return targets
+
+
+def _registry_with(monkeypatch, installed, *names) -> Registry:
+    for name in names:
+        monkeypatch.syspath_prepend(str(installed[name]))
+    return Registry()
+
+
+def test_third_party_plugins_are_discovered_and_made(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "toy")
+    assert "toy-distance" in registry.ids("detectors")
+    assert "toy:line" in registry.ids("envs")
+    assert {"toy-policy", "toy-needs-missing"} <= set(registry.ids("policies"))
+    entry = registry.entry("detectors", "toy-distance")
+    assert entry.status == "ok" and entry.spec.requires == ("action_emb",)
+    assert "failbench-toy-plugin 0.1.0" in entry.source
+
+    env = registry.make("envs", "toy:line", seed=3)
+    policy = registry.make("policies", "toy-policy", gain=3.0)
+    obs, info = env.reset(seed=3)
+    policy.reset(seed=3)
+    actions, states, embeddings = [], [], []
+    done = False
+    while not done:
+        actions.append(policy.act(obs))
+        record = policy.last_record()
+        states.append(record.state_emb)
+        embeddings.append(record.action_emb)
+        obs, _, terminated, truncated, info = env.step(actions[-1])
+        done = terminated or truncated
+    assert info["success"]
+    rollout = Rollout(episode_id="line-0", policy="toy-policy", env="toy:line", task="line", domain="sim/toy", seed=3,
+                      success=info["success"], actions=np.array(actions), state_emb=np.array(states),
+                      action_emb=np.array(embeddings))
+    detector = registry.make("detectors", "toy-distance", cumulative=False).fit(RolloutSet([rollout]))
+    assert detector.score(RolloutSet([rollout]))[0].shape == (rollout.length,)
+
+
+def test_third_party_detector_passes_conformance(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "toy")
+    detector_class = registry.resolve("detectors", "toy-distance")
+    assert "check_monitor_matches_score" in check_detector(detector_class)
+
+
+def test_broken_plugin_is_listed_and_others_still_work(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "toy", "broken")
+    [broken] = registry.broken()
+    assert "failbench-broken-plugin 0.1.0" in broken.source and "libimaginary" in broken.error
+    assert registry.make("detectors", "toy-distance").cumulative is True
+
+
+def test_duplicate_id_names_both_sources(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "toy", "clash")
+    assert "toy-distance" not in registry.ids("detectors")
+    with pytest.raises(DuplicatePluginError) as caught:
+        registry.make("detectors", "toy-distance")
+    assert "failbench-toy-plugin 0.1.0" in str(caught.value) and "failbench-clash-plugin 0.2.0" in str(caught.value)
+    assert registry.entries("detectors")[0].status == "conflict"
+
+
+def test_missing_dependency_is_reported_without_importing(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "toy")
+    entry = next(e for e in registry.entries("policies") if e.id == "toy-needs-missing")
+    assert entry.status == "missing: a_module_that_is_not_installed"
+    with pytest.raises(PluginUnavailableError, match="needs a_module_that_is_not_installed"):
+        registry.make("policies", "toy-needs-missing")
+
+
+def test_unknown_id_suggests_close_matches(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "toy")
+    with pytest.raises(UnknownPluginError, match="Did you mean 'toy-distance'"):
+        registry.make("detectors", "toy-distanse")
+    with pytest.raises(ValueError, match="unknown registry kind"):
+        registry.ids("robots")
+
+
+def test_programmatic_register_like_gymnasium():
+    registry = Registry(entry_point_group=None)
+    registry.register("detectors", PluginSpec("mine", "failbench_not_a_module:Thing"))
+    with pytest.raises(DuplicatePluginError, match="registered twice"):
+        registry.register("detectors", PluginSpec("mine", "other:Thing"))
+    with pytest.raises(PluginUnavailableError, match="failed to import failbench_not_a_module:Thing"):
+        registry.make("detectors", "mine")
+    assert registry.entries("detectors")[0].status == "broken"
+
+
+def test_harness_entry_points_make_a_registered_detector(monkeypatch, installed):
+    monkeypatch.syspath_prepend(str(installed["toy"]))
+    import failbench_toy_impl
+
+    monkeypatch.setattr("harness.registry._default", None)
+    harness.register("detectors", "toy-registered-here", failbench_toy_impl.DistanceToSuccess,
+                     requires=("action_emb",))
+    assert "toy-registered-here" in harness.registered("detectors")
+    assert isinstance(harness.make_detector("toy-registered-here"), failbench_toy_impl.DistanceToSuccess)
+    check_detector("toy-registered-here")
+
+
+def _run(args, installed, *names, code=None):
+    env = dict(os.environ, COLUMNS="300", PYTHONPATH=os.pathsep.join(str(installed[n]) for n in names))
+    command = [str(FAILBENCH), *args] if code is None else [sys.executable, "-c", code]
+    return subprocess.run(command, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_failbench_list_shows_third_party_and_broken_plugins(installed):
+    result = _run(["list"], installed, "toy", "broken")
+    assert result.returncode == 0, result.stderr
+    output = " ".join(result.stdout.split())
+    for expected in ("toy-distance", "toy:line", "toy-policy", "missing: a_module_that_is_not_installed",
+                     "broken plugins", "libimaginary"):
+        assert expected in output
+
+
+def test_listing_plugins_imports_no_heavy_dependency(installed):
+    code = ("import sys, harness; [harness.registered(k) for k in ('detectors', 'envs', 'policies')]; "
+            "import harness.testing, harness.data; "
+            "print(sorted(m for m in ('torch', 'sapien', 'lerobot', 'mani_skill', 'pybullet') if m in sys.modules))")
+    result = _run([], installed, "toy", code=code)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"

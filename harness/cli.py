@@ -147,15 +147,17 @@ def export_lerobot_command(
 
 @app.command()
 def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("runs/demo")) -> None:
-    """The quickstart: synthetic rollouts -> RolloutStore -> LeRobot dataset -> back, with a summary."""
+    """The quickstart: synthetic rollouts -> store -> LeRobot dataset -> back; Tri-Info signals and figures."""
     from harness.demo import run_demo
 
     result = run_demo(out, progress=_progress)
     inspect(result.store)
     list_plugins(None)
     verdict = "[green]identical[/green]" if result.round_trip_ok else "[red]DIFFERENT[/red]"
+    figures = "\n".join(f"  {path}" for path in result.figures)
     console.print(f"store: {result.store} ({result.episodes} episodes, {result.appended} written this run)\n"
-                  f"LeRobot dataset: {result.lerobot_dataset}\nround trip store -> LeRobot -> store: {verdict}")
+                  f"LeRobot dataset: {result.lerobot_dataset}\nround trip store -> LeRobot -> store: {verdict}\n"
+                  f"Tri-Info signal figures:\n{figures}")
     if not result.round_trip_ok:
         raise typer.Exit(code=1)
 

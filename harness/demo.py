@@ -3,8 +3,12 @@
 For now it runs the longest path that works end to end without simulators:
 synthetic rollouts from two sources are appended to a RolloutStore (resuming
 if the store already holds some), summarised, exported to a LeRobotDataset
-v3.0, imported back, and checked to be identical. Later capabilities extend it
-with real policies, simulators and a leaderboard.
+v3.0, imported back, and checked to be identical. Then the Tri-Info signals
+are computed per source on a VAE projection fitted to that source, z-scored
+with the source's statistics, and plotted: the pooled correlation of the
+eight metrics and the triplet's traces for successes against failures.
+Later capabilities extend it with detectors, real policies, simulators and a
+leaderboard.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ from harness.data import STEP_FIELDS, RolloutSet, RolloutStore
 from harness.data.lerobot_format import export_lerobot, import_lerobot
 from harness.data.summary import SourceSummary, summarize
 from harness.data.synthetic import make_synthetic_rollouts
+from harness.info import METRICS, TRIPLET, MetricScaler, make_projection, metric_correlation, rolloutset_metrics
+from harness.plots import plot_metric_correlation, plot_signal_traces
 
 _Item = TypeVar("_Item")
 Progress = Callable[[Iterable[_Item], str], Iterable[_Item]]
@@ -34,6 +40,7 @@ class DemoResult:
     appended: int
     summaries: list[SourceSummary]
     round_trip_ok: bool
+    figures: list[Path]
 
 
 def _quiet(items: Iterable[_Item], description: str) -> Iterable[_Item]:
@@ -61,8 +68,28 @@ def run_demo(out: str | Path, *, episodes_per_source: int = 30, seed: int = 0,
     export_lerobot(smooth, dataset_dir, repo_id="failbench/synthetic-smooth",
                    progress=lambda items: progress(items, "exporting to LeRobot"))
     imported = import_lerobot(dataset_dir, progress=lambda items: progress(items, "importing from LeRobot"))
+    figures = plot_signals(stored, out / "figures", seed=seed, progress=progress)
     return DemoResult(store=store.path, lerobot_dataset=dataset_dir, episodes=len(stored), appended=len(pending),
-                      summaries=summarize(stored), round_trip_ok=same_rollouts(smooth, imported))
+                      summaries=summarize(stored), round_trip_ok=same_rollouts(smooth, imported), figures=figures)
+
+
+def plot_signals(rollouts: RolloutSet, folder: Path, *, seed: int = 0, progress: Progress = _quiet) -> list[Path]:
+    """Per policy: fit a VAE projection, compute all eight metrics, z-score them; then plot."""
+    signals, labels = [], []
+    policies = sorted({info.policy for info in rollouts.infos})
+    for policy in progress(policies, "Tri-Info signals per policy"):
+        source = rollouts.filter(policy=policy).load()
+        projection = make_projection("vae", epochs=10).fit(source, seed=seed)
+        values = rolloutset_metrics(source, projection=projection)
+        scaler = MetricScaler().fit(values)
+        signals.extend(scaler.transform(v) for v in values)
+        labels.extend(source.labels())
+    triplet = [METRICS.index(m) for m in TRIPLET]
+    return [
+        plot_metric_correlation(metric_correlation(signals), METRICS, folder / "metric_correlation.png"),
+        plot_signal_traces([s[:, triplet] for s in signals], np.array(labels), TRIPLET,
+                           folder / "triplet_by_outcome.png"),
+    ]
 
 
 def same_rollouts(a: RolloutSet, b: RolloutSet) -> bool:

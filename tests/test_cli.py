@@ -88,5 +88,7 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     assert first.returncode == 0, first.stdout + first.stderr
     assert "round trip store -> LeRobot -> store: identical" in first.stdout
     assert "60 episodes, 60 written this run" in first.stdout
+    for figure in ("metric_correlation.png", "triplet_by_outcome.png"):
+        assert (tmp_path / "demo" / "figures" / figure).stat().st_size > 10_000
     second = _script("demo", "--out", str(tmp_path / "demo"))
     assert second.returncode == 0 and "60 episodes, 0 written this run" in second.stdout

@@ -1,0 +1,60 @@
+"""Z-normalisation of metric arrays with training statistics, and the pooled metric correlation matrix."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Self
+
+import numpy as np
+
+from harness.data import RolloutSet
+from harness.errors import NotFittedError
+from harness.info.metrics import METRICS
+
+
+class MetricScaler:
+    """z = (x − μ) / σ per metric, with μ and σ pooled over the valid (non-NaN) steps of training rollouts.
+
+    Warm-up rows (NaN) become 0, the training mean, so downstream models see a
+    neutral value until the window holds enough samples. A metric with zero
+    training variance is divided by 1.
+    """
+
+    def fit(self, metric_arrays: Sequence[np.ndarray]) -> Self:
+        pooled = np.vstack(metric_arrays)
+        if not np.isfinite(pooled).any(axis=0).all():
+            raise ValueError("some metric has no valid (non-NaN) training step; episodes may be shorter than "
+                             "the warm-up (k + 2 steps)")
+        self.mean_ = np.nanmean(pooled, axis=0)
+        std = np.nanstd(pooled, axis=0)
+        self.std_ = np.where(std > 0, std, 1.0)
+        return self
+
+    def transform(self, values: np.ndarray) -> np.ndarray:
+        if not hasattr(self, "mean_"):
+            raise NotFittedError("MetricScaler is not fitted yet: call fit(training metric arrays) first")
+        return np.nan_to_num((np.asarray(values) - self.mean_) / self.std_, nan=0.0)
+
+    def state(self) -> dict[str, Any]:
+        return {"mean": self.mean_.tolist(), "std": self.std_.tolist()}
+
+
+def metric_correlation(rollouts: RolloutSet | Sequence[np.ndarray], **signal_params: Any) -> np.ndarray:
+    """Pooled Pearson correlation (m × m) of the metrics over all valid steps of all rollouts.
+
+    Takes a RolloutSet (metrics computed with ``signal_params``, defaulting to
+    all eight in :data:`METRICS` order, see :func:`rolloutset_metrics`) or
+    precomputed metric arrays.
+    """
+    if isinstance(rollouts, RolloutSet):
+        from harness.info.signals import rolloutset_metrics
+
+        signal_params.setdefault("metrics", METRICS)
+        arrays = rolloutset_metrics(rollouts, **signal_params)
+    else:
+        arrays = list(rollouts)
+    pooled = np.vstack(arrays)
+    pooled = pooled[np.isfinite(pooled).all(axis=1)]
+    if len(pooled) < 2:
+        raise ValueError("metric_correlation needs at least two valid steps")
+    return np.corrcoef(pooled, rowvar=False)

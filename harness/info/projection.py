@@ -1,0 +1,283 @@
+"""Projections of state and action embeddings into the low-dimensional space the k-NN estimators see.
+
+k-NN estimators degrade in high dimensions, so the paper compresses each
+embedding to d_z = 7 with a per-policy VAE and estimates on posterior means.
+Three interchangeable options, for the ablation:
+
+* ``"vae"`` (:class:`VAEProjection`): the architecture of the paper's table
+  "vae_arch". Action VAE: Linear→500, LeakyReLU, Linear 500→500, LeakyReLU,
+  mean and log-variance heads 500→d_z. State VAE, one branch per modality
+  (``state_fields``): Linear→min(512, in/4), LayerNorm + LeakyReLU + Dropout,
+  Linear→16; the branches are concatenated, then Linear(16·n_mod→64) +
+  LayerNorm + LeakyReLU, then heads 64→d_z. Decoders mirror the encoders and
+  end in a sigmoid, reconstructing inputs min-max scaled with training
+  statistics. Loss: squared error (summed over features) + beta·KL.
+* ``"pca"`` (:class:`PCAProjection`): principal components fitted on training rows.
+* ``"none"`` (:class:`IdentityProjection`): the raw embeddings.
+
+A projection is fitted on training rollouts only, per policy (the detector
+keeps one per policy), and saved with the detector.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any, Protocol, Self, runtime_checkable
+
+import numpy as np
+
+from harness.data import MissingFieldError, Rollout, RolloutSet
+from harness.errors import NotFittedError
+
+
+@runtime_checkable
+class Projection(Protocol):
+    """Maps a rollout's embeddings to ``(states[T, ds], actions[T, da])`` for the estimators."""
+
+    def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self: ...
+
+    def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def _state_rows(rollout: Rollout, fields: Sequence[str]) -> list[np.ndarray]:
+    missing = [name for name in fields if not rollout.has(name)]
+    if missing:
+        raise MissingFieldError("is needed by the state projection but missing", episode_id=rollout.episode_id,
+                                field=missing[0])
+    return [np.asarray(getattr(rollout, name), dtype=np.float64) for name in fields]
+
+
+class IdentityProjection:
+    """The raw embeddings (state fields concatenated), as float64."""
+
+    def __init__(self, state_fields: Sequence[str] = ("state_emb",)) -> None:
+        self.state_fields = tuple(state_fields)
+
+    def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self:
+        return self
+
+    def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        return np.hstack(_state_rows(rollout, self.state_fields)), np.asarray(rollout.action_emb, dtype=np.float64)
+
+
+class PCAProjection:
+    """Principal components of the state and of the action embeddings, ``latent_dim`` each (at most)."""
+
+    def __init__(self, latent_dim: int = 7, state_fields: Sequence[str] = ("state_emb",)) -> None:
+        self.latent_dim = latent_dim
+        self.state_fields = tuple(state_fields)
+
+    def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self:
+        from sklearn.decomposition import PCA
+
+        states = np.vstack([np.hstack(_state_rows(r, self.state_fields)) for r in rollouts])
+        actions = np.vstack([np.asarray(r.action_emb, dtype=np.float64) for r in rollouts])
+        self.state_pca_ = PCA(min(self.latent_dim, *states.shape), svd_solver="full").fit(states)
+        self.action_pca_ = PCA(min(self.latent_dim, *actions.shape), svd_solver="full").fit(actions)
+        return self
+
+    def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        states = np.hstack(_state_rows(rollout, self.state_fields))
+        return (self.state_pca_.transform(states).astype(np.float64),
+                self.action_pca_.transform(np.asarray(rollout.action_emb, dtype=np.float64)).astype(np.float64))
+
+
+class _MinMax:
+    """Per-feature min-max scaling with training statistics (constant features map to 0)."""
+
+    def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
+        self.low = np.asarray(low, dtype=np.float64)
+        self.span = np.where(high > low, high - low, 1.0)
+
+    @classmethod
+    def fit(cls, rows: np.ndarray) -> _MinMax:
+        return cls(rows.min(axis=0), rows.max(axis=0))
+
+    def __call__(self, rows: np.ndarray) -> np.ndarray:
+        return (rows - self.low) / self.span
+
+    def to_state(self) -> dict[str, list[float]]:
+        return {"low": self.low.tolist(), "high": (self.low + self.span).tolist()}
+
+
+def _build_modules(action_dim: int, modality_dims: Sequence[int], latent_dim: int, dropout: float) -> tuple[Any, Any]:
+    from torch import nn
+
+    class ActionVAE(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            hidden = 500
+            self.encoder = nn.Sequential(nn.Linear(action_dim, hidden), nn.LeakyReLU(),
+                                         nn.Linear(hidden, hidden), nn.LeakyReLU())
+            self.mean = nn.Linear(hidden, latent_dim)
+            self.log_var = nn.Linear(hidden, latent_dim)
+            self.decoder = nn.Sequential(nn.Linear(latent_dim, hidden), nn.LeakyReLU(), nn.Linear(hidden, hidden),
+                                         nn.LeakyReLU(), nn.Linear(hidden, action_dim), nn.Sigmoid())
+
+        def encode(self, inputs):
+            hidden = self.encoder(inputs[0])
+            return self.mean(hidden), self.log_var(hidden)
+
+        def decode(self, z):
+            return [self.decoder(z)]
+
+    class StateVAE(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            widths = [max(1, min(512, dim // 4)) for dim in modality_dims]
+            self.branches = nn.ModuleList(
+                nn.Sequential(nn.Linear(dim, width), nn.LayerNorm(width), nn.LeakyReLU(), nn.Dropout(dropout),
+                              nn.Linear(width, 16)) for dim, width in zip(modality_dims, widths))
+            fused = 16 * len(modality_dims)
+            self.fuse = nn.Sequential(nn.Linear(fused, 64), nn.LayerNorm(64), nn.LeakyReLU())
+            self.mean = nn.Linear(64, latent_dim)
+            self.log_var = nn.Linear(64, latent_dim)
+            self.unfuse = nn.Sequential(nn.Linear(latent_dim, 64), nn.LayerNorm(64), nn.LeakyReLU(),
+                                        nn.Linear(64, fused))
+            self.heads = nn.ModuleList(
+                nn.Sequential(nn.Linear(16, width), nn.LayerNorm(width), nn.LeakyReLU(), nn.Dropout(dropout),
+                              nn.Linear(width, dim), nn.Sigmoid()) for dim, width in zip(modality_dims, widths))
+
+        def encode(self, inputs):
+            import torch
+
+            hidden = self.fuse(torch.cat([branch(x) for branch, x in zip(self.branches, inputs)], dim=1))
+            return self.mean(hidden), self.log_var(hidden)
+
+        def decode(self, z):
+            parts = self.unfuse(z).split(16, dim=1)
+            return [head(part) for head, part in zip(self.heads, parts)]
+
+    return ActionVAE(), StateVAE()
+
+
+class VAEProjection:
+    """Per-policy VAEs for actions and states; the estimators see the posterior means.
+
+    Parameters: ``latent_dim`` (d_z), ``state_fields`` (one state-VAE branch
+    per field, e.g. ``("state_emb", "obs_state")``), ``epochs``,
+    ``batch_size``, ``learning_rate`` (Adam), ``beta`` (KL weight) and
+    ``dropout``. Learned: ``losses_`` (mean training loss per epoch for
+    ``"action"`` and ``"state"``), the two modules and the scalers.
+    """
+
+    def __init__(self, latent_dim: int = 7, state_fields: Sequence[str] = ("state_emb",), epochs: int = 30,
+                 batch_size: int = 256, learning_rate: float = 1e-3, beta: float = 1.0, dropout: float = 0.1) -> None:
+        self.latent_dim = latent_dim
+        self.state_fields = tuple(state_fields)
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.beta = beta
+        self.dropout = dropout
+
+    def get_params(self) -> dict[str, Any]:
+        return {"latent_dim": self.latent_dim, "state_fields": list(self.state_fields), "epochs": self.epochs,
+                "batch_size": self.batch_size, "learning_rate": self.learning_rate, "beta": self.beta,
+                "dropout": self.dropout}
+
+    def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self:
+        import torch
+
+        if len(rollouts) == 0:
+            raise ValueError("cannot fit a VAE projection on an empty RolloutSet")
+        modalities = [np.vstack(parts) for parts in zip(*(_state_rows(r, self.state_fields) for r in rollouts))]
+        actions = np.vstack([np.asarray(r.action_emb, dtype=np.float64) for r in rollouts])
+        self.action_scaler_ = _MinMax.fit(actions)
+        self.state_scalers_ = [_MinMax.fit(rows) for rows in modalities]
+        torch.manual_seed(seed)
+        self.action_model_, self.state_model_ = _build_modules(
+            actions.shape[1], [m.shape[1] for m in modalities], self.latent_dim, self.dropout)
+        generator = torch.Generator().manual_seed(seed)
+        self.losses_ = {
+            "action": self._train(self.action_model_, [self.action_scaler_(actions)], generator),
+            "state": self._train(self.state_model_, [s(m) for s, m in zip(self.state_scalers_, modalities)],
+                                 generator),
+        }
+        return self
+
+    def _train(self, model: Any, inputs: list[np.ndarray], generator: Any) -> list[float]:
+        import torch
+
+        tensors = [torch.as_tensor(x, dtype=torch.float32) for x in inputs]
+        optimizer = torch.optim.Adam(model.parameters(), lr=self.learning_rate)
+        rows = len(tensors[0])
+        losses = []
+        model.train()
+        for _ in range(self.epochs):
+            order = torch.randperm(rows, generator=generator)
+            total = 0.0
+            for start in range(0, rows, self.batch_size):
+                batch = [t[order[start:start + self.batch_size]] for t in tensors]
+                mean, log_var = model.encode(batch)
+                noise = torch.randn(mean.shape, generator=generator)
+                z = mean + torch.exp(0.5 * log_var) * noise
+                reconstruction = sum(((x_hat - x) ** 2).sum(dim=1) for x_hat, x in zip(model.decode(z), batch))
+                kl = -0.5 * (1 + log_var - mean ** 2 - log_var.exp()).sum(dim=1)
+                loss = (reconstruction + self.beta * kl).mean()
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                total += loss.item() * len(batch[0])
+            losses.append(total / rows)
+        model.eval()
+        return losses
+
+    def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        import torch
+
+        if not hasattr(self, "action_model_"):
+            raise NotFittedError("VAEProjection is not fitted yet: call fit(train) first")
+        states = [s(rows) for s, rows in zip(self.state_scalers_, _state_rows(rollout, self.state_fields))]
+        actions = self.action_scaler_(np.asarray(rollout.action_emb, dtype=np.float64))
+        with torch.no_grad():
+            state_mean, _ = self.state_model_.encode([torch.as_tensor(x, dtype=torch.float32) for x in states])
+            action_mean, _ = self.action_model_.encode([torch.as_tensor(actions, dtype=torch.float32)])
+        return state_mean.numpy().astype(np.float64), action_mean.numpy().astype(np.float64)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write parameters, scalers and weights to ``path`` (a torch file loadable with weights_only)."""
+        import torch
+
+        torch.save({
+            "params": self.get_params(),
+            "action_dim": int(self.action_scaler_.low.shape[0]),
+            "modality_dims": [int(s.low.shape[0]) for s in self.state_scalers_],
+            "action_scaler": self.action_scaler_.to_state(),
+            "state_scalers": [s.to_state() for s in self.state_scalers_],
+            "action_model": self.action_model_.state_dict(),
+            "state_model": self.state_model_.state_dict(),
+            "losses": self.losses_,
+        }, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> VAEProjection:
+        """Inverse of :meth:`save`."""
+        import torch
+
+        saved = torch.load(path, weights_only=True)
+        projection = cls(**saved["params"])
+        projection.action_scaler_ = _MinMax(np.array(saved["action_scaler"]["low"]),
+                                            np.array(saved["action_scaler"]["high"]))
+        projection.state_scalers_ = [_MinMax(np.array(s["low"]), np.array(s["high"])) for s in saved["state_scalers"]]
+        projection.action_model_, projection.state_model_ = _build_modules(
+            saved["action_dim"], saved["modality_dims"], projection.latent_dim, projection.dropout)
+        projection.action_model_.load_state_dict(saved["action_model"])
+        projection.state_model_.load_state_dict(saved["state_model"])
+        projection.action_model_.eval()
+        projection.state_model_.eval()
+        projection.losses_ = saved["losses"]
+        return projection
+
+
+PROJECTIONS = {"vae": VAEProjection, "pca": PCAProjection, "none": IdentityProjection}
+
+
+def make_projection(kind: str = "vae", **params: Any) -> Projection:
+    """A new projection: ``"vae"`` (default), ``"pca"`` or ``"none"``, with its parameters."""
+    if kind not in PROJECTIONS:
+        raise ValueError(f"unknown projection {kind!r}; choose from {sorted(PROJECTIONS)}")
+    if kind == "none":
+        params.pop("latent_dim", None)
+    return PROJECTIONS[kind](**params)

@@ -154,10 +154,21 @@ def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs."
     inspect(result.store)
     list_plugins(None)
     verdict = "[green]identical[/green]" if result.round_trip_ok else "[red]DIFFERENT[/red]"
+    table = Table(title="tri-info, in-domain (train / calibration / test = 50 / 25 / 25%, alpha = 0.1)",
+                  title_justify="left")
+    for column in ("policy", "test", "AUC [95% CI]", "BA@0.5", "BA@1.0", "TPR", "TNR", "det. time", "diagnosis"):
+        table.add_column(column)
+    for row in result.evaluations:
+        low, high = row["auc_ci"]
+        table.add_row(str(row["policy"]), str(row["test episodes"]), f"{row['auc']:.2f} [{low:.2f}, {high:.2f}]",
+                      f"{row['ba_vs_progress']['0.5']:.2f}", f"{row['ba_vs_progress']['1.0']:.2f}",
+                      f"{row['tpr']:.2f}", f"{row['tnr']:.2f}", f"{row['detection_time']:.2f}",
+                      f"{row['diagnosis accuracy']:.0%}")
+    console.print(table)
     figures = "\n".join(f"  {path}" for path in result.figures)
     console.print(f"store: {result.store} ({result.episodes} episodes, {result.appended} written this run)\n"
                   f"LeRobot dataset: {result.lerobot_dataset}\nround trip store -> LeRobot -> store: {verdict}\n"
-                  f"Tri-Info signal figures:\n{figures}")
+                  f"figures:\n{figures}")
     if not result.round_trip_ok:
         raise typer.Exit(code=1)
 

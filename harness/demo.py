@@ -7,8 +7,12 @@ v3.0, imported back, and checked to be identical. Then the Tri-Info signals
 are computed per source on a VAE projection fitted to that source, z-scored
 with the source's statistics, and plotted: the pooled correlation of the
 eight metrics and the triplet's traces for successes against failures.
-Later capabilities extend it with detectors, real policies, simulators and a
-leaderboard.
+Finally an in-domain mini-evaluation: per source, a seeded stratified split
+into train / calibration / test, the ``tri-info`` detector (PCA projection,
+hidden 32, for speed), the functional conformal threshold at α = 0.1, and
+the shared metrics (AUC, balanced accuracy versus progress, first-alarm
+statistics, diagnosis accuracy on the labelled modes).
+Later capabilities extend it with real policies, simulators and a leaderboard.
 """
 
 from __future__ import annotations
@@ -21,12 +25,14 @@ from typing import TypeVar
 
 import numpy as np
 
+from harness import make_detector
 from harness.data import STEP_FIELDS, RolloutSet, RolloutStore
 from harness.data.lerobot_format import export_lerobot, import_lerobot
 from harness.data.summary import SourceSummary, summarize
 from harness.data.synthetic import make_synthetic_rollouts
+from harness.eval import evaluate
 from harness.info import METRICS, TRIPLET, MetricScaler, make_projection, metric_correlation, rolloutset_metrics
-from harness.plots import plot_metric_correlation, plot_signal_traces
+from harness.plots import plot_balanced_accuracy, plot_metric_correlation, plot_signal_traces
 
 _Item = TypeVar("_Item")
 Progress = Callable[[Iterable[_Item], str], Iterable[_Item]]
@@ -41,13 +47,14 @@ class DemoResult:
     summaries: list[SourceSummary]
     round_trip_ok: bool
     figures: list[Path]
+    evaluations: list[dict[str, object]]
 
 
 def _quiet(items: Iterable[_Item], description: str) -> Iterable[_Item]:
     return items
 
 
-def run_demo(out: str | Path, *, episodes_per_source: int = 30, seed: int = 0,
+def run_demo(out: str | Path, *, episodes_per_source: int = 80, seed: int = 0,
              progress: Progress = _quiet) -> DemoResult:
     """Build, export and re-import a small store under ``out``; safe to run again (it resumes)."""
     out = Path(out)
@@ -69,8 +76,28 @@ def run_demo(out: str | Path, *, episodes_per_source: int = 30, seed: int = 0,
                    progress=lambda items: progress(items, "exporting to LeRobot"))
     imported = import_lerobot(dataset_dir, progress=lambda items: progress(items, "importing from LeRobot"))
     figures = plot_signals(stored, out / "figures", seed=seed, progress=progress)
+    evaluations = evaluate_in_domain(stored, seed=seed, progress=progress)
+    figures.append(plot_balanced_accuracy(evaluations, out / "figures" / "ba_vs_progress.png"))
     return DemoResult(store=store.path, lerobot_dataset=dataset_dir, episodes=len(stored), appended=len(pending),
-                      summaries=summarize(stored), round_trip_ok=same_rollouts(smooth, imported), figures=figures)
+                      summaries=summarize(stored), round_trip_ok=same_rollouts(smooth, imported), figures=figures,
+                      evaluations=evaluations)
+
+
+def evaluate_in_domain(rollouts: RolloutSet, *, seed: int = 0, alpha: float = 0.1,
+                       progress: Progress = _quiet) -> list[dict[str, object]]:
+    """Per policy: split, fit tri-info, calibrate the conformal threshold on calibration successes, evaluate."""
+    rows = []
+    for policy in progress(sorted({info.policy for info in rollouts.infos}), "tri-info, in-domain"):
+        train, calibration, test = rollouts.filter(policy=policy).load().split((0.5, 0.25, 0.25), seed=seed)
+        detector = make_detector("tri-info", projection="pca", hidden_size=32, epochs=30)
+        detector.fit(train, seed=seed).calibrate(calibration, alpha=alpha)
+        result = evaluate(detector.score(test), test.labels(), detector.cp_, seed=seed)
+        failures = test.failures()
+        diagnoses = detector.diagnose(failures)
+        accuracy = float(np.mean([d.mode == r.failure_mode for d, r in zip(diagnoses, failures)]))
+        rows.append({"policy": policy, "test episodes": len(test), **result.as_dict(),
+                     "diagnosis accuracy": accuracy})
+    return rows
 
 
 def plot_signals(rollouts: RolloutSet, folder: Path, *, seed: int = 0, progress: Progress = _quiet) -> list[Path]:

@@ -56,7 +56,7 @@ def test_inspect_summarises_sources_dims_and_failure_modes(tmp_path):
     assert "10 episodes" in output
     assert "act synthetic:reach sim/synthetic 6 50%" in output
     assert "diffusion synthetic:reach real 4 75%" in output
-    assert "drift 1, freeze 2" in output and "4x5x4" in output and " 64 " in output
+    assert "drift 1, freeze 1, phantom_grasp 1" in output and "4x5x4" in output and " 64 " in output
 
 
 def test_export_then_import_through_the_cli(tmp_path):
@@ -87,8 +87,9 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     first = _script("demo", "--out", str(tmp_path / "demo"))
     assert first.returncode == 0, first.stdout + first.stderr
     assert "round trip store -> LeRobot -> store: identical" in first.stdout
-    assert "60 episodes, 60 written this run" in first.stdout
-    for figure in ("metric_correlation.png", "triplet_by_outcome.png"):
+    assert "160 episodes, 160 written this run" in first.stdout
+    assert "tri-info, in-domain" in first.stdout and "synthetic-jerky" in first.stdout
+    for figure in ("metric_correlation.png", "triplet_by_outcome.png", "ba_vs_progress.png"):
         assert (tmp_path / "demo" / "figures" / figure).stat().st_size > 10_000
     second = _script("demo", "--out", str(tmp_path / "demo"))
-    assert second.returncode == 0 and "60 episodes, 0 written this run" in second.stdout
+    assert second.returncode == 0 and "160 episodes, 0 written this run" in second.stdout

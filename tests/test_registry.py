@@ -89,7 +89,7 @@ def test_duplicate_id_names_both_sources(monkeypatch, installed):
     with pytest.raises(DuplicatePluginError) as caught:
         registry.make("detectors", "toy-distance")
     assert "failbench-toy-plugin 0.1.0" in str(caught.value) and "failbench-clash-plugin 0.2.0" in str(caught.value)
-    assert registry.entries("detectors")[0].status == "conflict"
+    assert next(e for e in registry.entries("detectors") if e.id == "toy-distance").status == "conflict"
 
 
 def test_missing_dependency_is_reported_without_importing(monkeypatch, installed):
@@ -148,7 +148,7 @@ def test_failbench_list_shows_third_party_and_broken_plugins(installed):
 def test_listing_plugins_imports_no_heavy_dependency(installed):
     code = ("import sys, harness; [harness.registered(k) for k in ('detectors', 'envs', 'policies')]; "
             "import harness.testing, harness.data; "
-            "print(sorted(m for m in ('torch', 'sapien', 'lerobot', 'mani_skill', 'pybullet') if m in sys.modules))")
+            "print(sorted(m for m in ('torch', 'numba', 'sapien', 'lerobot', 'mani_skill', 'pybullet') if m in sys.modules))")
     result = _run([], installed, "toy", code=code)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"

@@ -20,8 +20,8 @@ def test_len_iter_index_and_slice(rollouts):
 def test_filter_by_scalar_collection_and_predicate(rollouts):
     failures = rollouts.filter(success=False)
     assert len(failures) == 6 and all(not r.success for r in failures)
-    assert len(rollouts.filter(failure_mode=["freeze", "drift"])) == 6
-    assert len(rollouts.filter(failure_mode="freeze")) == 3
+    assert len(rollouts.filter(failure_mode=["freeze", "drift"])) == 4
+    assert len(rollouts.filter(failure_mode="freeze")) == 2
     assert len(rollouts.filter(lambda info: info.length > 30)) == sum(rollouts.lengths() > 30)
     assert rollouts.successes().labels().sum() == 0 and rollouts.failures().labels().min() == 1
 

@@ -36,7 +36,7 @@ def test_store_reopens_and_reads_lazily(store, rollouts, monkeypatch):
     monkeypatch.setattr(store_module, "_read_rollout", lambda path: loads.append(path) or real(path))
     failures = reopened.read(success=False, failure_mode="freeze")
     train, test = reopened.read().split((0.5, 0.5), seed=0)
-    assert len(failures) == 3 and len(train) == 6 and loads == []
+    assert len(failures) == 2 and len(train) == 6 and loads == []
     assert failures[0].failure_mode == "freeze" and len(loads) == 1
 
 

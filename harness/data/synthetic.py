@@ -6,7 +6,9 @@ of two modes:
 
 * ``freeze``: the policy repeats one action exactly (its action embedding is
   constant, which exercises the tie handling of k-NN estimators);
-* ``drift``: actions become erratic and the state embedding wanders off.
+* ``drift``: actions become erratic and the state embedding wanders off;
+* ``phantom_grasp``: actions carry on smoothly but the state stops responding
+  to them (only observation noise moves it), an action-state decoupling.
 
 Every array field is filled, including ``obs_state``, ``latent`` and
 ``sampled_chunks`` (N noisy chunks of the next H actions, wider after onset).
@@ -19,7 +21,7 @@ import numpy as np
 from harness.data.rollout import Rollout
 from harness.data.rolloutset import RolloutSet
 
-FAILURE_MODES = ("freeze", "drift")
+FAILURE_MODES = ("freeze", "drift", "phantom_grasp")
 
 
 def make_synthetic_rollouts(
@@ -70,8 +72,11 @@ def make_synthetic_rollouts(
         elif mode == "drift":
             actions[onset:] += rng.normal(scale=1.5, size=(steps - onset, action_dim))
             drift[onset:] = np.cumsum(rng.normal(scale=0.5, size=(steps - onset, state_emb_dim)), axis=0)
-        states = 0.1 * np.cumsum(actions, axis=0) @ action_to_state + rng.normal(scale=0.01, size=(steps, state_dim))
-        state_emb = np.tanh(states @ state_projection) + drift + rng.normal(scale=0.05, size=(steps, state_emb_dim))
+        effect = actions.copy()
+        if mode == "phantom_grasp":
+            effect[onset:] = 0.0
+        states = 0.3 * np.cumsum(effect, axis=0) @ action_to_state + rng.normal(scale=0.01, size=(steps, state_dim))
+        state_emb = np.tanh(states @ state_projection) + drift + rng.normal(scale=0.01, size=(steps, state_emb_dim))
         action_emb = np.tanh(actions @ action_projection)
         if mode != "freeze":
             action_emb = action_emb + rng.normal(scale=0.05, size=action_emb.shape)

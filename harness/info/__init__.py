@@ -6,18 +6,25 @@
 * :func:`rolloutset_metrics`: all rollouts of a set, on all cores, cached by content.
 * :func:`make_projection`: ``"vae"``, ``"pca"`` or ``"none"``; :class:`MetricScaler`; :func:`metric_correlation`.
 
-The compiled kernels (numba) are imported with this package; torch only when a VAE is used.
+Attributes load lazily: numba kernels on first use of an estimator, torch only when a VAE is used.
 """
 
-from harness.info.estimators import entropy_kl, mi_ksg
-from harness.info.metrics import METRICS, SPECS, TRIPLET, MetricSpec
-from harness.info.normalize import MetricScaler, metric_correlation
-from harness.info.projection import IdentityProjection, PCAProjection, Projection, VAEProjection, make_projection
-from harness.info.signals import SignalCache, rolloutset_metrics
-from harness.info.windows import WindowedMetrics, windowed_metrics
+import importlib
+from typing import Any
 
-__all__ = [
-    "METRICS", "SPECS", "TRIPLET", "IdentityProjection", "MetricScaler", "MetricSpec", "PCAProjection", "Projection",
-    "SignalCache", "VAEProjection", "WindowedMetrics", "entropy_kl", "make_projection", "metric_correlation",
-    "mi_ksg", "rolloutset_metrics", "windowed_metrics",
-]
+_EXPORTS = {
+    "entropy_kl": "estimators", "mi_ksg": "estimators",
+    "METRICS": "metrics", "SPECS": "metrics", "TRIPLET": "metrics", "MetricSpec": "metrics",
+    "MetricScaler": "normalize", "metric_correlation": "normalize",
+    "IdentityProjection": "projection", "PCAProjection": "projection", "Projection": "projection",
+    "VAEProjection": "projection", "make_projection": "projection",
+    "SignalCache": "signals", "rolloutset_metrics": "signals",
+    "WindowedMetrics": "windows", "windowed_metrics": "windows",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:  # lazy, so that importing the metric ids does not compile kernels
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'harness.info' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"harness.info.{_EXPORTS[name]}"), name)

@@ -23,11 +23,11 @@ import numba
 import numpy as np
 from scipy.special import digamma
 
+from harness.info.metrics import ENTROPY, MUTUAL_INFORMATION, NO_PART
+
 #: Relative size of the tie-breaking jitter: ``JITTER * max|x|`` (or ``JITTER`` for an all-zero input).
 JITTER = 1e-10
 LOG2 = math.log(2.0)
-ENTROPY, MUTUAL_INFORMATION = 0, 1
-NO_PART = -1
 _JIT = {"nogil": True, "cache": True}
 
 

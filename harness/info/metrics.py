@@ -12,9 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.info.kernels import ENTROPY, MUTUAL_INFORMATION, NO_PART
-
 STATE, ACTION = 0, 1
+#: Estimator kinds and the "no part" marker, as the compiled kernels read them.
+ENTROPY, MUTUAL_INFORMATION = 0, 1
+NO_PART = -1
 
 
 @dataclass(frozen=True)

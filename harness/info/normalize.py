@@ -35,8 +35,14 @@ class MetricScaler:
             raise NotFittedError("MetricScaler is not fitted yet: call fit(training metric arrays) first")
         return np.nan_to_num((np.asarray(values) - self.mean_) / self.std_, nan=0.0)
 
-    def state(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         return {"mean": self.mean_.tolist(), "std": self.std_.tolist()}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> MetricScaler:
+        scaler = cls()
+        scaler.mean_, scaler.std_ = np.array(state["mean"]), np.array(state["std"])
+        return scaler
 
 
 def metric_correlation(rollouts: RolloutSet | Sequence[np.ndarray], **signal_params: Any) -> np.ndarray:

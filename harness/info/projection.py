@@ -11,12 +11,21 @@ Three interchangeable options, for the ablation:
   Linear→16; the branches are concatenated, then Linear(16·n_mod→64) +
   LayerNorm + LeakyReLU, then heads 64→d_z. Decoders mirror the encoders and
   end in a sigmoid, reconstructing inputs min-max scaled with training
-  statistics. Loss: squared error (summed over features) + beta·KL.
+  statistics. Loss: squared error (summed over features) + beta·KL. The
+  paper gives no KL weight; the default beta = 0.01 keeps the posterior means
+  informative (with beta = 1 they collapse towards a constant on our data,
+  which flattens every information signal).
 * ``"pca"`` (:class:`PCAProjection`): principal components fitted on training rows.
 * ``"none"`` (:class:`IdentityProjection`): the raw embeddings.
 
 A projection is fitted on training rollouts only, per policy (the detector
 keeps one per policy), and saved with the detector.
+
+The learned projections snap their outputs to float32 precision. A whole
+rollout (a matrix product over all steps) and one step at a time (a
+vector product) round differently in the last bits; snapping makes both give
+the same values, so repeated embeddings (a frozen robot) stay exact ties and
+the k-NN estimators see identical inputs offline and online.
 """
 
 from __future__ import annotations
@@ -33,9 +42,18 @@ from harness.errors import NotFittedError
 
 @runtime_checkable
 class Projection(Protocol):
-    """Maps a rollout's embeddings to ``(states[T, ds], actions[T, da])`` for the estimators."""
+    """Maps embeddings to ``(states[T, ds], actions[T, da])`` for the estimators.
+
+    ``project`` works on any number of rows (one row for an online monitor)
+    and gives the same numbers row by row as for a whole rollout;
+    ``transform`` applies it to a rollout's ``state_fields`` and ``action_emb``.
+    """
+
+    state_fields: tuple[str, ...]
 
     def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self: ...
+
+    def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -57,8 +75,18 @@ class IdentityProjection:
     def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self:
         return self
 
+    def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.hstack(modalities), np.asarray(actions, dtype=np.float64)
+
+    def to_state(self) -> dict[str, Any]:
+        return {"params": {"state_fields": list(self.state_fields)}}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> IdentityProjection:
+        return cls(**state["params"])
+
     def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
-        return np.hstack(_state_rows(rollout, self.state_fields)), np.asarray(rollout.action_emb, dtype=np.float64)
+        return self.project(_state_rows(rollout, self.state_fields), rollout.action_emb)
 
 
 class PCAProjection:
@@ -73,14 +101,39 @@ class PCAProjection:
 
         states = np.vstack([np.hstack(_state_rows(r, self.state_fields)) for r in rollouts])
         actions = np.vstack([np.asarray(r.action_emb, dtype=np.float64) for r in rollouts])
-        self.state_pca_ = PCA(min(self.latent_dim, *states.shape), svd_solver="full").fit(states)
-        self.action_pca_ = PCA(min(self.latent_dim, *actions.shape), svd_solver="full").fit(actions)
+        for name, rows in (("state", states), ("action", actions)):
+            pca = PCA(min(self.latent_dim, *rows.shape), svd_solver="full").fit(rows)
+            setattr(self, f"{name}_mean_", pca.mean_)
+            setattr(self, f"{name}_components_", pca.components_)
         return self
 
+    def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not hasattr(self, "state_mean_"):
+            raise NotFittedError("PCAProjection is not fitted yet: call fit(train) first")
+        states = np.hstack(modalities)
+        actions = np.asarray(actions, dtype=np.float64)
+        return (_snap((states - self.state_mean_) @ self.state_components_.T),
+                _snap((actions - self.action_mean_) @ self.action_components_.T))
+
+    def to_state(self) -> dict[str, Any]:
+        return {"params": {"latent_dim": self.latent_dim, "state_fields": list(self.state_fields)},
+                **{name: getattr(self, name).tolist() for name in
+                   ("state_mean_", "state_components_", "action_mean_", "action_components_")}}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> PCAProjection:
+        projection = cls(**state["params"])
+        for name in ("state_mean_", "state_components_", "action_mean_", "action_components_"):
+            setattr(projection, name, np.array(state[name], dtype=np.float64))
+        return projection
+
     def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
-        states = np.hstack(_state_rows(rollout, self.state_fields))
-        return (self.state_pca_.transform(states).astype(np.float64),
-                self.action_pca_.transform(np.asarray(rollout.action_emb, dtype=np.float64)).astype(np.float64))
+        return self.project(_state_rows(rollout, self.state_fields), rollout.action_emb)
+
+
+def _snap(values: np.ndarray) -> np.ndarray:
+    """``values`` rounded to float32 precision, as float64 (see the module notes)."""
+    return np.asarray(values, dtype=np.float32).astype(np.float64)
 
 
 class _MinMax:
@@ -163,7 +216,7 @@ class VAEProjection:
     """
 
     def __init__(self, latent_dim: int = 7, state_fields: Sequence[str] = ("state_emb",), epochs: int = 30,
-                 batch_size: int = 256, learning_rate: float = 1e-3, beta: float = 1.0, dropout: float = 0.1) -> None:
+                 batch_size: int = 256, learning_rate: float = 1e-3, beta: float = 0.01, dropout: float = 0.1) -> None:
         self.latent_dim = latent_dim
         self.state_fields = tuple(state_fields)
         self.epochs = epochs
@@ -190,6 +243,7 @@ class VAEProjection:
         self.action_model_, self.state_model_ = _build_modules(
             actions.shape[1], [m.shape[1] for m in modalities], self.latent_dim, self.dropout)
         generator = torch.Generator().manual_seed(seed)
+        self._numpy_encoders = None
         self.losses_ = {
             "action": self._train(self.action_model_, [self.action_scaler_(actions)], generator),
             "state": self._train(self.state_model_, [s(m) for s, m in zip(self.state_scalers_, modalities)],
@@ -224,23 +278,34 @@ class VAEProjection:
         model.eval()
         return losses
 
-    def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
-        import torch
+    def _encoders(self) -> tuple[list[Any], list[list[Any]], list[Any]]:
+        """Float64 NumPy encoders (posterior mean only), built once from the fitted modules."""
+        from harness.nets import numpy_layers
 
         if not hasattr(self, "action_model_"):
             raise NotFittedError("VAEProjection is not fitted yet: call fit(train) first")
-        states = [s(rows) for s, rows in zip(self.state_scalers_, _state_rows(rollout, self.state_fields))]
-        actions = self.action_scaler_(np.asarray(rollout.action_emb, dtype=np.float64))
-        with torch.no_grad():
-            state_mean, _ = self.state_model_.encode([torch.as_tensor(x, dtype=torch.float32) for x in states])
-            action_mean, _ = self.action_model_.encode([torch.as_tensor(actions, dtype=torch.float32)])
-        return state_mean.numpy().astype(np.float64), action_mean.numpy().astype(np.float64)
+        if getattr(self, "_numpy_encoders", None) is None:
+            action = numpy_layers(self.action_model_.encoder) + numpy_layers(self.action_model_.mean)
+            branches = [numpy_layers(branch) for branch in self.state_model_.branches]
+            fuse = numpy_layers(self.state_model_.fuse) + numpy_layers(self.state_model_.mean)
+            self._numpy_encoders = (action, branches, fuse)
+        return self._numpy_encoders
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write parameters, scalers and weights to ``path`` (a torch file loadable with weights_only)."""
-        import torch
+    def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior means of states (one array per modality, rows = steps) and actions."""
+        from harness.nets import run
 
-        torch.save({
+        action_layers, branches, fuse = self._encoders()
+        scaled = [scaler(np.asarray(rows, dtype=np.float64)) for scaler, rows in zip(self.state_scalers_, modalities)]
+        fused = np.hstack([run(branch, rows) for branch, rows in zip(branches, scaled)])
+        return _snap(run(fuse, fused)), _snap(run(action_layers, self.action_scaler_(np.asarray(actions, np.float64))))
+
+    def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        return self.project(_state_rows(rollout, self.state_fields), rollout.action_emb)
+
+    def to_state(self) -> dict[str, Any]:
+        """Parameters, scalers and weights (torch tensors in a dict loadable with ``weights_only``)."""
+        return {
             "params": self.get_params(),
             "action_dim": int(self.action_scaler_.low.shape[0]),
             "modality_dims": [int(s.low.shape[0]) for s in self.state_scalers_],
@@ -249,14 +314,11 @@ class VAEProjection:
             "action_model": self.action_model_.state_dict(),
             "state_model": self.state_model_.state_dict(),
             "losses": self.losses_,
-        }, path)
+        }
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> VAEProjection:
-        """Inverse of :meth:`save`."""
-        import torch
-
-        saved = torch.load(path, weights_only=True)
+    def from_state(cls, saved: dict[str, Any]) -> VAEProjection:
+        """Inverse of :meth:`to_state`."""
         projection = cls(**saved["params"])
         projection.action_scaler_ = _MinMax(np.array(saved["action_scaler"]["low"]),
                                             np.array(saved["action_scaler"]["high"]))
@@ -268,10 +330,34 @@ class VAEProjection:
         projection.action_model_.eval()
         projection.state_model_.eval()
         projection.losses_ = saved["losses"]
+        projection._numpy_encoders = None
         return projection
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`to_state` to a torch file."""
+        import torch
+
+        torch.save(self.to_state(), path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> VAEProjection:
+        """Inverse of :meth:`save`."""
+        import torch
+
+        return cls.from_state(torch.load(path, weights_only=True))
 
 
 PROJECTIONS = {"vae": VAEProjection, "pca": PCAProjection, "none": IdentityProjection}
+
+
+def projection_state(projection: Projection) -> dict[str, Any]:
+    """``{"kind": ..., "state": ...}`` for any built-in projection (see :func:`projection_from_state`)."""
+    kind = next(name for name, cls in PROJECTIONS.items() if isinstance(projection, cls))
+    return {"kind": kind, "state": projection.to_state()}
+
+
+def projection_from_state(saved: dict[str, Any]) -> Projection:
+    return PROJECTIONS[saved["kind"]].from_state(saved["state"])
 
 
 def make_projection(kind: str = "vae", **params: Any) -> Projection:

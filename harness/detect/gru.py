@@ -1,0 +1,251 @@
+"""SignalGRU: the per-signal sequence classifier of the paper (§3.3, appendix "Failure Detector Training").
+
+A single-layer GRU reads a per-step signal (input dimension 1, or more for
+multivariate variants); an MLP head hidden → hidden/2 → 1 with ReLU and
+dropout 0.1 gives a logit, and the sigmoid of it is P(failure) at every step.
+Every step inherits its trajectory's label; the loss is the per-step binary
+cross-entropy averaged over each trajectory's valid steps, then over the batch
+(the paper's (1/T)·Σ_t BCE), with padding masked out. Adam, learning rate
+1e-3, weight decay 1e-4, 50 epochs by default. Early stopping on a
+stratified validation split is available with ``validation_fraction > 0``
+(the best epoch's weights are kept); it is off by default.
+
+Training runs in float32. Inference runs in float64 (a copy of the weights),
+batched or one step at a time (:meth:`SignalGRU.stepper`); the two agree to
+about 1e-12, which is what lets an online monitor reproduce offline scores.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Self
+
+import numpy as np
+
+from harness.errors import NotFittedError
+
+
+def _module(input_dim: int, hidden_size: int, dropout: float) -> Any:
+    from torch import nn
+
+    class GRUClassifier(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.gru = nn.GRU(input_dim, hidden_size, batch_first=True)
+            self.head = nn.Sequential(nn.Linear(hidden_size, hidden_size // 2), nn.ReLU(), nn.Dropout(dropout),
+                                      nn.Linear(hidden_size // 2, 1))
+
+        def forward(self, inputs):
+            hidden, _ = self.gru(inputs)
+            return self.head(hidden).squeeze(-1)
+
+    return GRUClassifier()
+
+
+def _as_sequences(sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
+    out = []
+    for index, sequence in enumerate(sequences):
+        array = np.asarray(sequence, dtype=np.float64)
+        array = array[:, None] if array.ndim == 1 else array
+        if array.ndim != 2 or len(array) == 0:
+            raise ValueError(f"sequence {index}: expected shape (T,) or (T, d) with T >= 1, got {array.shape}")
+        if not np.isfinite(array).all():
+            raise ValueError(f"sequence {index}: non-finite value at step {int(np.flatnonzero(~np.isfinite(array).all(1))[0])}")
+        out.append(array)
+    if len({s.shape[1] for s in out}) > 1:
+        raise ValueError(f"sequences have different input dimensions {sorted({s.shape[1] for s in out})}")
+    return out
+
+
+def _padded(sequences: list[np.ndarray], dtype: Any) -> tuple[Any, Any]:
+    import torch
+
+    length = max(len(s) for s in sequences)
+    batch = np.zeros((len(sequences), length, sequences[0].shape[1]))
+    mask = np.zeros((len(sequences), length))
+    for row, sequence in enumerate(sequences):
+        batch[row, :len(sequence)] = sequence
+        mask[row, :len(sequence)] = 1.0
+    return torch.as_tensor(batch, dtype=dtype), torch.as_tensor(mask, dtype=dtype)
+
+
+class SignalGRU:
+    """Sequence classifier with scikit-learn conventions: parameters in ``__init__``, learned attributes end in ``_``.
+
+    Learned: ``model_`` (float32 torch module), ``input_dim_``, ``history_``
+    (mean training loss per epoch and, with validation, ``val_loss``) and
+    ``best_epoch_``.
+    """
+
+    def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
+                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
+                 patience: int = 10) -> None:
+        self.hidden_size = hidden_size
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.weight_decay = weight_decay
+        self.dropout = dropout
+        self.validation_fraction = validation_fraction
+        self.patience = patience
+
+    def get_params(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in ("hidden_size", "epochs", "batch_size", "learning_rate",
+                                                       "weight_decay", "dropout", "validation_fraction", "patience")}
+
+    def fit(self, sequences: Sequence[np.ndarray], labels: Sequence[int], *, seed: int = 0) -> Self:
+        """Train on per-step ``sequences`` with trajectory ``labels`` (1 = failure)."""
+        import torch
+
+        sequences = _as_sequences(sequences)
+        labels = np.asarray(labels, dtype=np.float64)
+        if len(labels) != len(sequences) or len(sequences) == 0:
+            raise ValueError(f"need one label per sequence: {len(sequences)} sequences, {len(labels)} labels")
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        train_rows, val_rows = self._split(labels, seed)
+        self.input_dim_ = sequences[0].shape[1]
+        self.model_ = _module(self.input_dim_, self.hidden_size, self.dropout)
+        optimizer = torch.optim.Adam(self.model_.parameters(), lr=self.learning_rate, weight_decay=self.weight_decay)
+        target = torch.as_tensor(labels, dtype=torch.float32)
+        self.history_: dict[str, list[float]] = {"loss": [], "val_loss": []}
+        best = (np.inf, 0, None)
+        for epoch in range(self.epochs):
+            self.model_.train()
+            order = train_rows[torch.randperm(len(train_rows), generator=generator).numpy()]
+            total = 0.0
+            for start in range(0, len(order), self.batch_size):
+                rows = order[start:start + self.batch_size]
+                loss = self._loss([sequences[i] for i in rows], target[rows])
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                total += loss.item() * len(rows)
+            self.history_["loss"].append(total / len(train_rows))
+            if len(val_rows):
+                self.model_.eval()
+                with torch.no_grad():
+                    val_loss = self._loss([sequences[i] for i in val_rows], target[val_rows]).item()
+                self.history_["val_loss"].append(val_loss)
+                if val_loss < best[0]:
+                    best = (val_loss, epoch, {k: v.clone() for k, v in self.model_.state_dict().items()})
+                elif epoch - best[1] >= self.patience:
+                    break
+        if best[2] is not None:
+            self.model_.load_state_dict(best[2])
+        self.best_epoch_ = best[1] if best[2] is not None else len(self.history_["loss"]) - 1
+        self.model_.eval()
+        self._inference = None
+        return self
+
+    def _split(self, labels: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        rows = np.arange(len(labels))
+        if self.validation_fraction <= 0:
+            return rows, rows[:0]
+        rng = np.random.default_rng(seed)
+        val = []
+        for value in (0.0, 1.0):
+            members = rng.permutation(rows[labels == value])
+            val.extend(members[:int(round(self.validation_fraction * len(members)))])
+        val = np.sort(np.array(val, dtype=int))
+        return np.setdiff1d(rows, val), val
+
+    def _loss(self, sequences: list[np.ndarray], target: Any) -> Any:
+        import torch
+
+        inputs, mask = _padded(sequences, torch.float32)
+        logits = self.model_(inputs)
+        per_step = torch.nn.functional.binary_cross_entropy_with_logits(
+            logits, target[:, None].expand_as(logits), reduction="none")
+        return ((per_step * mask).sum(dim=1) / mask.sum(dim=1)).mean()
+
+    def _inference_model(self) -> Any:
+        import copy
+
+        if not hasattr(self, "model_"):
+            raise NotFittedError("SignalGRU is not fitted yet: call fit(sequences, labels) first")
+        if getattr(self, "_inference", None) is None:
+            self._inference = copy.deepcopy(self.model_).double().eval()
+        return self._inference
+
+    def predict_proba(self, sequences: Sequence[np.ndarray], batch_size: int = 256) -> list[np.ndarray]:
+        """P(failure) at every step of each sequence (float64 inference)."""
+        import torch
+
+        model = self._inference_model()
+        sequences = _as_sequences(sequences)
+        out: list[np.ndarray] = []
+        with torch.no_grad():
+            for start in range(0, len(sequences), batch_size):
+                chunk = sequences[start:start + batch_size]
+                inputs, _ = _padded(chunk, torch.float64)
+                probabilities = torch.sigmoid(model(inputs)).numpy()
+                out.extend(probabilities[row, :len(s)].copy() for row, s in enumerate(chunk))
+        return out
+
+    def stepper(self) -> StackedGRUStepper:
+        """A one-step-at-a-time evaluator with the same float64 weights, for online monitors."""
+        return StackedGRUStepper([self])
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to rebuild the fitted model (see :meth:`from_state_dict`)."""
+        if not hasattr(self, "model_"):
+            raise NotFittedError("SignalGRU is not fitted yet")
+        return {"params": self.get_params(), "input_dim": self.input_dim_, "weights": self.model_.state_dict(),
+                "history": self.history_, "best_epoch": self.best_epoch_}
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, Any]) -> SignalGRU:
+        gru = cls(**state["params"])
+        gru.input_dim_ = state["input_dim"]
+        gru.model_ = _module(gru.input_dim_, gru.hidden_size, gru.dropout)
+        gru.model_.load_state_dict(state["weights"])
+        gru.model_.eval()
+        gru.history_ = state["history"]
+        gru.best_epoch_ = state["best_epoch"]
+        gru._inference = None
+        return gru
+
+
+class StackedGRUStepper:
+    """Steps several fitted SignalGRUs (same hidden size, input dimension 1) at once, carrying their hidden states.
+
+    Pure NumPy float64 on the GRUs' weights: one batched matrix product per
+    step for all signals. It follows torch's GRU equations (gates r, z, n in
+    that order) and agrees with :meth:`SignalGRU.predict_proba` to about 1e-15.
+    """
+
+    def __init__(self, grus: Sequence[SignalGRU]) -> None:
+        models = [gru._inference_model() for gru in grus]
+        if len({m.gru.hidden_size for m in models}) != 1 or any(m.gru.input_size != 1 for m in models):
+            raise ValueError("StackedGRUStepper needs GRUs with one hidden size and input dimension 1")
+
+        def stacked(get):
+            return np.stack([get(m).detach().double().numpy() for m in models])
+
+        self._hidden_size = models[0].gru.hidden_size
+        self._w_ih = stacked(lambda m: m.gru.weight_ih_l0[:, 0])
+        self._b_ih = stacked(lambda m: m.gru.bias_ih_l0)
+        self._w_hh = stacked(lambda m: m.gru.weight_hh_l0)
+        self._b_hh = stacked(lambda m: m.gru.bias_hh_l0)
+        self._head_1 = np.ascontiguousarray(stacked(lambda m: m.head[0].weight).transpose(0, 2, 1))
+        self._head_1_bias = stacked(lambda m: m.head[0].bias)
+        self._head_2 = stacked(lambda m: m.head[3].weight[0])
+        self._head_2_bias = stacked(lambda m: m.head[3].bias[0])
+        self.reset()
+
+    def reset(self) -> None:
+        self._hidden = np.zeros((len(self._w_ih), self._hidden_size))
+
+    def step(self, x: np.ndarray | float) -> np.ndarray:
+        """Advance every GRU by one step with its input ``x[i]``; return each P(failure)."""
+        size = self._hidden_size
+        gates_in = self._w_ih * np.reshape(x, (-1, 1)) + self._b_ih
+        gates_h = np.matmul(self._w_hh, self._hidden[:, :, None])[:, :, 0] + self._b_hh
+        reset = 1.0 / (1.0 + np.exp(-(gates_in[:, :size] + gates_h[:, :size])))
+        update = 1.0 / (1.0 + np.exp(-(gates_in[:, size:2 * size] + gates_h[:, size:2 * size])))
+        candidate = np.tanh(gates_in[:, 2 * size:] + reset * gates_h[:, 2 * size:])
+        self._hidden = (1.0 - update) * candidate + update * self._hidden
+        hidden = np.maximum(np.matmul(self._hidden[:, None, :], self._head_1)[:, 0] + self._head_1_bias, 0.0)
+        logit = np.einsum("gi,gi->g", hidden, self._head_2) + self._head_2_bias
+        return 1.0 / (1.0 + np.exp(-logit))

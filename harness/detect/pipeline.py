@@ -1,0 +1,242 @@
+"""The shared detection pipeline: signals → z-normalisation → one SignalGRU per signal → late mean fusion.
+
+Subclasses provide the signals (:meth:`SignalFusionDetector._signals`); the
+pipeline does the rest, identically for Tri-Info and every signal-based
+baseline, so comparisons differ only in the signals. Calibration (conformal
+thresholds) stays outside, in the harness; :meth:`calibrate` is the same
+:class:`FunctionalCP` offered as a convenience, and also fits the mode
+diagnoser on the calibration successes.
+"""
+
+from __future__ import annotations
+
+import abc
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Self
+
+import numpy as np
+
+from harness.contracts import Detector, StepRecord
+from harness.data import RolloutSet
+from harness.detect.conformal import FunctionalCP
+from harness.detect.diagnosis import Diagnosis, ModeDiagnoser
+from harness.detect.fusion import MeanFusion
+from harness.detect.gru import SignalGRU, StackedGRUStepper
+from harness.info import MetricScaler
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What an online monitor reports after each step.
+
+    ``p_fail`` is the fused mean probability of failure, ``score`` its
+    z-normalised value (what :meth:`Detector.score` returns and the threshold
+    applies to), ``threshold`` θ at this step's progress (NaN without
+    calibration), ``alarm`` whether ``score > threshold`` now, ``alarmed``
+    whether it has alarmed at any step so far, ``signals`` the z-normalised
+    signal values, ``mode`` the diagnosed failure mode and ``drivers`` the
+    signals beyond the diagnosis threshold.
+    """
+
+    p_fail: float
+    score: float
+    threshold: float
+    alarm: bool
+    alarmed: bool
+    signals: dict[str, float]
+    mode: str
+    drivers: tuple[str, ...]
+
+
+class SignalFusionDetector(Detector):
+    """Base of per-signal GRU detectors. Subclasses set ``requires`` and implement the signal hooks.
+
+    GRU hyperparameters are the subclass's ``__init__`` keywords
+    ``hidden_size``, ``epochs``, ``batch_size``, ``learning_rate``,
+    ``weight_decay``, ``dropout`` and ``validation_fraction``; ``fuse`` picks
+    the signals to fuse (default: all), and can change after fitting with
+    :meth:`with_fusion`.
+    """
+
+    hidden_size: int
+    epochs: int
+    batch_size: int
+    learning_rate: float
+    weight_decay: float
+    dropout: float
+    validation_fraction: float
+    fuse: Sequence[str] | None
+    diagnosis_threshold: float
+
+    # -- signal hooks ---------------------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def signal_names(self) -> tuple[str, ...]:
+        """The signals, in column order."""
+
+    @abc.abstractmethod
+    def _fit_signals(self, train: RolloutSet, seed: int) -> None:
+        """Fit whatever the signals need (projections), on training rollouts only."""
+
+    @abc.abstractmethod
+    def _signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
+        """Raw signal arrays (T, m) per rollout; NaN marks warm-up steps."""
+
+    @abc.abstractmethod
+    def _signal_stream(self, policy: str) -> Any:
+        """Per-step signal extractor with ``reset()`` and ``update(record) -> (m,)``."""
+
+    # -- pipeline -------------------------------------------------------------------------------
+    def _gru(self) -> SignalGRU:
+        return SignalGRU(hidden_size=self.hidden_size, epochs=self.epochs, batch_size=self.batch_size,
+                         learning_rate=self.learning_rate, weight_decay=self.weight_decay, dropout=self.dropout,
+                         validation_fraction=self.validation_fraction)
+
+    def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
+        self._check_rollouts(train)
+        train = train.load()
+        self._fit_signals(train, seed)
+        self.scaler_ = MetricScaler().fit(self._signals(train))
+        normalised = self.normalised_signals(train)
+        labels = train.labels()
+        self.grus_ = {name: self._gru().fit([z[:, q] for z in normalised], labels, seed=seed + q)
+                      for q, name in enumerate(self.signal_names)}
+        self.fusion_ = MeanFusion().fit(self.signal_names, self._probabilities(normalised))
+        return self
+
+    def normalised_signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
+        """Signals z-normalised with training statistics (warm-up steps at 0)."""
+        return [self.scaler_.transform(values) for values in self._signals(rollouts)]
+
+    def _probabilities(self, normalised: list[np.ndarray]) -> list[np.ndarray]:
+        per_signal = [self.grus_[name].predict_proba([z[:, q] for z in normalised])
+                      for q, name in enumerate(self.signal_names)]
+        return [np.stack(columns, axis=1) for columns in zip(*per_signal)]
+
+    def probabilities(self, rollouts: RolloutSet) -> list[np.ndarray]:
+        """Per-signal P(failure), (T, m) per rollout."""
+        self._check_fitted()
+        self._check_rollouts(rollouts)
+        return self._probabilities(self.normalised_signals(rollouts))
+
+    def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
+        return [self.fusion_.fuse(p, self.fuse)[1] for p in self.probabilities(rollouts)]
+
+    def with_fusion(self, signals: Sequence[str]) -> Self:
+        """The same fitted detector fusing only ``signals`` (no retraining)."""
+        self._check_fitted()
+        view = copy.copy(self)
+        view.fuse = tuple(signals)
+        self.fusion_.statistics(view.fuse)  # validates the names
+        return view
+
+    # -- calibration and diagnosis --------------------------------------------------------------
+    def calibrate(self, calibration: RolloutSet, *, alpha: float = 0.1, method: str = "pointwise") -> Self:
+        """Fit the conformal threshold and the mode diagnoser on the calibration set's successes."""
+        self._check_fitted()
+        successes = calibration.successes().load()
+        self.cp_ = FunctionalCP(alpha=alpha, method=method).fit(self.score(successes))
+        self.diagnoser_ = ModeDiagnoser(threshold=self.diagnosis_threshold).fit(
+            self.signal_names, self.normalised_signals(successes))
+        return self
+
+    def diagnose(self, rollouts: RolloutSet) -> list[Diagnosis]:
+        """Each rollout's failure mode, from the signals around its first alarm."""
+        if not hasattr(self, "diagnoser_"):
+            raise ValueError("call calibrate(calibration rollouts) before diagnose()")
+        scores = self.score(rollouts)
+        return [self.diagnoser_.diagnose_rollout(values, curve, self.cp_.alarm_step(curve))
+                for values, curve in zip(self.normalised_signals(rollouts), scores)]
+
+    # -- persistence (see harness.detect.persistence) --------------------------------------------
+    def _get_state(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"scaler": self.scaler_.to_state(), "fusion": self.fusion_.to_state(),
+                                 "grus": {name: gru.state_dict() for name, gru in self.grus_.items()},
+                                 "signals": self._signal_state()}
+        if hasattr(self, "cp_"):
+            state["cp"] = self.cp_.to_state()
+            state["diagnoser"] = self.diagnoser_.to_state()
+        return state
+
+    def _set_state(self, state: dict[str, Any]) -> None:
+        self._load_signal_state(state["signals"])
+        self.scaler_ = MetricScaler.from_state(state["scaler"])
+        self.fusion_ = MeanFusion.from_state(state["fusion"])
+        self.grus_ = {name: SignalGRU.from_state_dict(gru) for name, gru in state["grus"].items()}
+        if "cp" in state:
+            self.cp_ = FunctionalCP.from_state(state["cp"])
+            self.diagnoser_ = ModeDiagnoser.from_state(state["diagnoser"])
+
+    @abc.abstractmethod
+    def _signal_state(self) -> dict[str, Any]:
+        """The fitted state of the signal extraction."""
+
+    @abc.abstractmethod
+    def _load_signal_state(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`_signal_state`."""
+
+    # -- online use -----------------------------------------------------------------------------
+    def monitor(self, *, policy: str | None = None, horizon: int | None = None) -> SignalMonitor:
+        """A streaming monitor; ``horizon`` (expected episode length) maps steps to progress for θ."""
+        self._check_fitted()
+        policies = self.signal_policies()
+        if policy is None:
+            if len(policies) != 1:
+                raise ValueError(f"this detector was trained on several policies {policies}; name one")
+            policy = policies[0]
+        return SignalMonitor(self, self._signal_stream(policy), horizon)
+
+    def signal_policies(self) -> list[str]:
+        """Policies the signals were fitted for (one projection each)."""
+        return [""]
+
+
+class SignalMonitor:
+    """Online counterpart of :meth:`SignalFusionDetector.score`: same numbers, one step at a time."""
+
+    def __init__(self, detector: SignalFusionDetector, stream: Any, horizon: int | None) -> None:
+        self._detector = detector
+        self._stream = stream
+        self._grus = StackedGRUStepper([detector.grus_[name] for name in detector.signal_names])
+        self._mean, self._std = detector.fusion_.statistics(detector.fuse)
+        self._columns = [detector.signal_names.index(s) for s in (detector.fuse or detector.signal_names)]
+        self._cp: FunctionalCP | None = getattr(detector, "cp_", None)
+        self._diagnoser: ModeDiagnoser | None = getattr(detector, "diagnoser_", None)
+        self.horizon = horizon
+        self.reset()
+
+    def reset(self) -> None:
+        self._stream.reset()
+        self._grus.reset()
+        self._t = 0
+        self._alarmed = False
+
+    def step(self, state_emb: np.ndarray, action_emb: np.ndarray, **extra: np.ndarray) -> StepResult:
+        """Consume one step's embeddings (plus any other state fields the projection uses) and report."""
+        return self._advance(StepRecord(action=np.empty(0), state_emb=state_emb, action_emb=action_emb), extra)
+
+    def update(self, record: StepRecord) -> float:
+        """The :class:`~harness.contracts.Monitor` contract: the fused score for one step."""
+        return self._advance(record, {}).score
+
+    def _advance(self, record: StepRecord, extra: dict[str, np.ndarray]) -> StepResult:
+        detector = self._detector
+        raw = self._stream.update(record, extra)
+        z = detector.scaler_.transform(raw)
+        probabilities = self._grus.step(z)
+        p_fail = float(probabilities[self._columns].mean())
+        score = (p_fail - self._mean) / self._std
+        progress = min(self._t / (self.horizon - 1), 1.0) if self.horizon and self.horizon > 1 else None
+        threshold = float(self._cp.threshold(progress)) if self._cp is not None and progress is not None else np.nan
+        alarm = bool(score > threshold)
+        self._alarmed |= alarm
+        mode, drivers = "unknown", ()
+        if self._diagnoser is not None and progress is not None:
+            diagnosis = self._diagnoser.mode_of(self._diagnoser.z_scores(z, progress))
+            mode, drivers = diagnosis.mode, diagnosis.drivers
+        self._t += 1
+        return StepResult(p_fail=p_fail, score=float(score), threshold=threshold, alarm=alarm, alarmed=self._alarmed,
+                          signals=dict(zip(detector.signal_names, map(float, z))), mode=mode, drivers=drivers)
+

@@ -1,0 +1,86 @@
+"""Tri-Info detectors: windowed information signals on a per-policy projection, one GRU per signal, mean fusion.
+
+Registered ids: ``tri-info`` (the triplet H(A), I(A;A'), I(S,S';A)),
+``tri-info-8`` (all eight metrics fused) and ``info:<metric>`` (one metric alone).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from harness.data import RolloutSet
+from harness.detect.pipeline import SignalFusionDetector
+from harness.detect.signals import InfoSignals
+from harness.info import TRIPLET
+
+
+class TriInfoDetector(SignalFusionDetector):
+    """The paper's detector. Parameters:
+
+    * signals: ``metrics`` (default the triplet), ``window`` W, ``k``;
+    * projection: ``projection`` (``"vae"``, ``"pca"``, ``"none"``), ``latent_dim``, ``vae_epochs``,
+      ``state_fields`` (state VAE modalities), ``unseen_policy`` (see :mod:`harness.detect.signals`);
+    * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs``, ``batch_size``,
+      ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction`` (early stopping when > 0);
+    * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
+    """
+
+    requires = ("state_emb", "action_emb")
+
+    def __init__(self, metrics: Sequence[str] = TRIPLET, window: int = 30, k: int = 5, projection: str = "vae",
+                 latent_dim: int = 7, vae_epochs: int = 30, state_fields: Sequence[str] = ("state_emb",),
+                 unseen_policy: str = "error", hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
+                 learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
+                 validation_fraction: float = 0.0, fuse: Sequence[str] | None = None,
+                 diagnosis_threshold: float = 2.0) -> None:
+        self.metrics = tuple(metrics)
+        self.window = window
+        self.k = k
+        self.projection = projection
+        self.latent_dim = latent_dim
+        self.vae_epochs = vae_epochs
+        self.state_fields = tuple(state_fields)
+        self.unseen_policy = unseen_policy
+        self.hidden_size = hidden_size
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.weight_decay = weight_decay
+        self.dropout = dropout
+        self.validation_fraction = validation_fraction
+        self.fuse = None if fuse is None else tuple(fuse)
+        self.diagnosis_threshold = diagnosis_threshold
+        self._extractor().metrics  # validates metrics, window and k now
+
+    def _extractor(self) -> InfoSignals:
+        return InfoSignals(self.metrics, self.window, self.k, self.projection, self.latent_dim, self.vae_epochs,
+                           self.state_fields, self.unseen_policy)
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        return self.metrics
+
+    def _fit_signals(self, train: RolloutSet, seed: int) -> None:
+        self.signals_ = self._extractor().fit(train, seed=seed)
+
+    def _signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
+        return self.signals_.compute(rollouts)
+
+    def _signal_stream(self, policy: str) -> Any:
+        return self.signals_.stream(policy)
+
+    def signal_policies(self) -> list[str]:
+        return sorted(self.signals_.projections)
+
+    def _signal_state(self) -> dict[str, Any]:
+        return self.signals_.to_state()
+
+    def _load_signal_state(self, state: dict[str, Any]) -> None:
+        self.signals_ = self._extractor().load_state(state)
+
+    def _check_rollouts(self, rollouts: RolloutSet) -> None:
+        super()._check_rollouts(rollouts)
+        rollouts.require(self.state_fields, by=type(self).__name__)

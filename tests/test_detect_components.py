@@ -1,0 +1,121 @@
+"""SignalGRU, mean fusion, the mode diagnoser and the logistic-regression subset search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.detect.diagnosis import ModeDiagnoser
+from harness.detect.fusion import MeanFusion
+from harness.detect.gru import SignalGRU, StackedGRUStepper
+from harness.detect.logreg import feature_results_table, subset_search
+from harness.errors import NotFittedError
+
+
+def _sequences(n=40, seed=0):
+    rng = np.random.default_rng(seed)
+    labels = np.arange(n) % 2
+    sequences = [rng.normal(size=int(rng.integers(20, 40))) + label * np.linspace(0, 3, 1) for label in labels]
+    sequences = [s + (label * np.linspace(0, 2, len(s))) for s, label in zip(sequences, labels)]
+    return sequences, labels
+
+
+def test_gru_learns_reduces_loss_and_is_deterministic():
+    sequences, labels = _sequences()
+    gru = SignalGRU(hidden_size=16, epochs=25, batch_size=8).fit(sequences, labels, seed=3)
+    assert gru.history_["loss"][-1] < gru.history_["loss"][0] - 0.05
+    probabilities = gru.predict_proba(sequences)
+    assert [len(p) for p in probabilities] == [len(s) for s in sequences]
+    assert np.mean([p[-1] for p, y in zip(probabilities, labels) if y]) > np.mean(
+        [p[-1] for p, y in zip(probabilities, labels) if not y]) + 0.3
+    twin = SignalGRU(hidden_size=16, epochs=25, batch_size=8).fit(sequences, labels, seed=3)
+    for a, b in zip(probabilities, twin.predict_proba(sequences)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_gru_architecture_matches_the_paper():
+    sequences, labels = _sequences(8)
+    module = SignalGRU(hidden_size=32, epochs=1).fit(sequences, labels).model_
+    assert module.gru.input_size == 1 and module.gru.hidden_size == 32 and module.gru.num_layers == 1
+    head = [type(m).__name__ for m in module.head]
+    assert head == ["Linear", "ReLU", "Dropout", "Linear"] and module.head[0].out_features == 16
+    assert module.head[2].p == 0.1
+
+
+def test_early_stopping_keeps_the_best_epoch():
+    sequences, labels = _sequences(60)
+    gru = SignalGRU(hidden_size=8, epochs=60, batch_size=4, learning_rate=1e-2, validation_fraction=0.3, patience=3).fit(
+        sequences, labels)
+    assert len(gru.history_["loss"]) < 60 and gru.best_epoch_ == int(np.argmin(gru.history_["val_loss"]))
+
+
+def test_stepper_equals_batch_and_state_round_trips():
+    sequences, labels = _sequences(12)
+    grus = [SignalGRU(hidden_size=16, epochs=3).fit(sequences, labels, seed=s) for s in range(2)]
+    stepper = StackedGRUStepper(grus)
+    streamed = np.array([stepper.step(np.array([x, x])) for x in sequences[0]])
+    batch = np.stack([g.predict_proba(sequences[:1])[0] for g in grus], axis=1)
+    np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-12)
+    rebuilt = SignalGRU.from_state_dict(grus[0].state_dict())
+    np.testing.assert_array_equal(rebuilt.predict_proba(sequences[:2])[1], grus[0].predict_proba(sequences[:2])[1])
+
+
+def test_gru_input_errors():
+    with pytest.raises(NotFittedError):
+        SignalGRU().predict_proba([np.zeros(3)])
+    with pytest.raises(ValueError, match="sequence 1: non-finite value at step 2"):
+        SignalGRU(epochs=1).fit([np.zeros(4), np.array([0, 0, np.nan])], [0, 1])
+    with pytest.raises(ValueError, match="one label per sequence"):
+        SignalGRU(epochs=1).fit([np.zeros(4)], [0, 1])
+
+
+def test_fusion_subsets_are_exact_without_retraining():
+    rng = np.random.default_rng(0)
+    train = [rng.uniform(size=(int(rng.integers(10, 20)), 3)) for _ in range(15)]
+    fusion = MeanFusion().fit(("a", "b", "c"), train)
+    pooled = np.vstack(train)
+    for subset, columns in ((("a", "b", "c"), [0, 1, 2]), (("c", "a"), [2, 0]), (("b",), [1])):
+        fused = pooled[:, columns].mean(axis=1)
+        mean, std = fusion.statistics(subset)
+        assert mean == pytest.approx(fused.mean()) and std == pytest.approx(fused.std())
+        probability, score = fusion.fuse(pooled, subset)
+        np.testing.assert_allclose(probability, fused)
+        np.testing.assert_allclose(score.mean(), 0, atol=1e-12)
+    with pytest.raises(ValueError, match="cannot fuse"):
+        fusion.statistics(("d",))
+
+
+def test_diagnoser_rules_and_progress_alignment():
+    rng = np.random.default_rng(0)
+    names = ("h_a", "i_a_a1", "i_ss1_a")
+    successes = [np.column_stack([np.linspace(0, 1, 50), np.zeros(50), np.zeros(50)]) + rng.normal(scale=0.1, size=(50, 3))
+                 for _ in range(20)]
+    diagnoser = ModeDiagnoser(threshold=2.0).fit(names, successes)
+    z = diagnoser.z_scores(np.array([1.0, 0.0, 0.0]), 1.0)
+    assert abs(z[0]) < 1.5  # h_a = 1 is normal at the end, where successes reach 1
+    assert diagnoser.z_scores(np.array([1.0, 0.0, 0.0]), 0.0)[0] > 5  # but not at the start
+    assert diagnoser.mode_of(np.array([-3.0, -3.0, 0.0])).mode == "freeze"
+    assert diagnoser.mode_of(np.array([3.0, -3.0, 0.0])).mode == "drift"
+    assert diagnoser.mode_of(np.array([0.0, -1.0, -3.0])).mode == "phantom_grasp"
+    assert diagnoser.mode_of(np.array([0.0, 3.0, 0.0])).mode == "unknown"
+    assert diagnoser.mode_of(np.array([3.0, -3.0, 0.5])).drivers == ("h_a", "i_a_a1")
+    again = ModeDiagnoser.from_state(diagnoser.to_state())
+    np.testing.assert_array_equal(again.z_scores(successes[0], np.linspace(0, 1, 50)),
+                                  diagnoser.z_scores(successes[0], np.linspace(0, 1, 50)))
+
+
+def test_subset_search_ranks_all_255_subsets():
+    rng = np.random.default_rng(0)
+    names = [f"m{i}" for i in range(8)]
+
+    def data(n):
+        labels = np.arange(n) % 2
+        return [rng.normal(size=(30, 8)) + np.r_[2.0 * y, 1.0 * y, np.zeros(6)] for y in labels], labels
+
+    (train, y_train), (test, y_test) = data(40), data(20)
+    results = subset_search(names, train, y_train, test, y_test)
+    assert len(results) == 255 and results[0].auc >= results[-1].auc
+    assert set(results[0].signals) >= {"m0"}
+    assert max((r for r in results if r.size == 1), key=lambda r: r.auc).signals == ("m0",)
+    table = feature_results_table(results)
+    assert len(table) == 4 * 7 + 1 and table[0][:2] == (1, 1) and table[-1][0] == 8

@@ -1,0 +1,70 @@
+"""Evaluation metrics against hand-computed values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.detect.conformal import FunctionalCP
+from harness.eval import (
+    alarm_stats,
+    alpha_table,
+    auc_max_pooled,
+    balanced_accuracy_vs_progress,
+    bootstrap_ci,
+    evaluate,
+    mean_std,
+    task_min_lengths,
+    truncate_to_task_min_length,
+)
+
+
+def test_auc_uses_the_maximum_of_each_curve():
+    scores = [np.array([0.1, 0.9, 0.1]), np.array([0.5, 0.5]), np.array([0.2, 0.3])]
+    assert auc_max_pooled(scores, np.array([1, 0, 0])) == 1.0
+    assert auc_max_pooled(scores, np.array([0, 1, 0])) == 0.5
+    assert np.isnan(auc_max_pooled(scores, np.array([1, 1, 1])))
+
+
+def test_balanced_accuracy_versus_progress():
+    alarm = np.array([0.15, 0.55, np.nan, 0.35])  # failure, failure, success, success
+    labels = np.array([1, 1, 0, 0])
+    ba = balanced_accuracy_vs_progress(alarm, labels, points=(0.1, 0.2, 0.4, 0.6))
+    np.testing.assert_allclose(ba, [0.5, 0.75, 0.5, 0.75])
+
+
+def test_alarm_stats_count_undetected_failures_as_one():
+    stats = alarm_stats(np.array([0.2, np.nan, 0.4, np.nan]), np.array([1, 1, 0, 0]))
+    assert (stats.tpr, stats.tnr, stats.balanced_accuracy) == (0.5, 0.5, 0.5)
+    assert stats.detection_time == pytest.approx(0.6)
+
+
+def test_bootstrap_ci_brackets_the_statistic_and_is_seeded():
+    values = np.random.default_rng(0).normal(size=200)
+    low, high = bootstrap_ci(lambda idx: float(values[idx].mean()), len(values), seed=1)
+    assert low < values.mean() < high and high - low < 0.4
+    assert bootstrap_ci(lambda idx: float(values[idx].mean()), len(values), seed=1) == (low, high)
+    assert mean_std([1.0, 3.0, np.nan]) == (2.0, 1.0)
+
+
+def test_length_leakage_truncation():
+    lengths = task_min_lengths([50, 30, 80], ["a", "a", "b"])
+    assert lengths == {"a": 30, "b": 80}
+    cut = truncate_to_task_min_length([np.arange(50), np.arange(30), np.arange(80)], ["a", "a", "b"], lengths)
+    assert [len(c) for c in cut] == [30, 30, 80]
+
+
+def test_evaluate_and_alpha_table_on_separable_scores():
+    rng = np.random.default_rng(0)
+    smooth = lambda: rng.normal() + rng.normal(scale=0.01, size=60)  # noqa: E731
+    calibration = [smooth() for _ in range(40)]
+    successes = [smooth() for _ in range(20)]
+    failures = [smooth() + np.r_[np.zeros(30), np.full(30, 8.0)] for _ in range(20)]
+    scores, labels = successes + failures, np.array([0] * 20 + [1] * 20)
+    result = evaluate(scores, labels, FunctionalCP(alpha=0.1).fit(calibration), n_boot=200)
+    assert result.auc > 0.95 and result.auc_ci[0] <= result.auc <= result.auc_ci[1] + 1e-12
+    assert result.alarms.tpr == 1.0 and result.alarms.tnr >= 0.7 and 0.4 < result.alarms.detection_time < 0.6
+    assert result.ba_vs_progress[0] <= result.ba_vs_progress[-1]
+    rows = alpha_table(scores, labels, calibration)
+    assert [(r["method"], r["alpha"]) for r in rows[:2]] == [("pointwise", 0.05), ("pointwise", 0.10)]
+    assert len(rows) == 8 and all(0 <= r["tnr"] <= 1 for r in rows)

@@ -1,0 +1,147 @@
+"""The tri-info detector family on synthetic rollouts with planted, labelled failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import harness
+from harness.data import RolloutSet
+from harness.data.synthetic import make_synthetic_rollouts
+from harness.detect.persistence import load_detector, save_detector
+from harness.eval import auc_max_pooled
+from harness.testing import check_detector
+from plugins.detectors.info import TriInfoDetector
+from plugins.detectors.logreg import LogRegDetector
+
+PLANTED = dict(length=(60, 90), failure_rate=0.5, state_emb_dim=64, action_emb_dim=32)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return (make_synthetic_rollouts(200, seed=0, id_prefix="train", **PLANTED),
+            make_synthetic_rollouts(80, seed=1, id_prefix="cal", **PLANTED),
+            make_synthetic_rollouts(90, seed=2, id_prefix="test", **PLANTED))
+
+
+@pytest.fixture(scope="module")
+def trained(data):
+    train, calibration, _ = data
+    return harness.make_detector("tri-info", projection="pca").fit(train, seed=0).calibrate(calibration, alpha=0.1)
+
+
+def test_tri_info_separates_planted_failures(trained, data):
+    test = data[2]
+    assert auc_max_pooled(trained.score(test), test.labels()) >= 0.9
+
+
+def test_diagnosis_names_the_planted_mode(trained, data):
+    failures = data[2].failures()
+    diagnoses = trained.diagnose(failures)
+    accuracy = np.mean([d.mode == r.failure_mode for d, r in zip(diagnoses, failures)])
+    assert accuracy >= 0.8
+    assert all(d.drivers for d in diagnoses if d.mode != "unknown")
+
+
+def test_monitor_reproduces_offline_scores_and_alarms(trained, data):
+    test = data[2]
+    offline = trained.score(test)
+    for index in (0, 1, 50, 89):
+        rollout = test[index]
+        monitor = trained.monitor(horizon=rollout.length)
+        results = [monitor.step(rollout.state_emb[t], rollout.action_emb[t]) for t in range(rollout.length)]
+        np.testing.assert_allclose([r.score for r in results], offline[index], rtol=1e-6, atol=1e-6)
+        first = next((t for t, r in enumerate(results) if r.alarm), None)
+        assert first == trained.cp_.alarm_step(offline[index])
+        assert results[-1].alarmed == (first is not None)
+        assert set(results[-1].signals) == {"h_a", "i_a_a1", "i_ss1_a"} and 0 <= results[-1].p_fail <= 1
+    monitor.reset()
+    assert monitor.step(test[0].state_emb[0], test[0].action_emb[0]).score == pytest.approx(offline[0][0])
+
+
+def test_save_and_load_give_identical_scores(trained, data, tmp_path):
+    test = data[2][:10]
+    path = save_detector(trained, tmp_path / "tri-info")
+    loaded = load_detector(path)
+    for a, b in zip(trained.score(test), loaded.score(test)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(loaded.cp_.threshold_, trained.cp_.threshold_)
+    assert [d.mode for d in loaded.diagnose(test)] == [d.mode for d in trained.diagnose(test)]
+    assert loaded.get_params() == trained.get_params()
+    save_detector(trained, path)  # overwriting an existing save works
+    assert sorted(p.name for p in path.iterdir()) == ["failbench_detector.json", "state.pt"]
+
+
+def test_signals_can_be_dropped_at_fusion_time(trained, data):
+    test = data[2][:5]
+    pair = trained.with_fusion(("h_a", "i_a_a1"))
+    probabilities = trained.probabilities(test)
+    mean, std = trained.fusion_.statistics(("h_a", "i_a_a1"))
+    for scores, p in zip(pair.score(test), probabilities):
+        np.testing.assert_allclose(scores, (p[:, :2].mean(axis=1) - mean) / std)
+    assert trained.fuse is None
+    with pytest.raises(ValueError, match="cannot fuse"):
+        trained.with_fusion(("h_s",))
+
+
+def test_vae_projection_monitor_and_persistence(tmp_path):
+    train = make_synthetic_rollouts(24, seed=5, length=(30, 50), id_prefix="small", **{
+        k: v for k, v in PLANTED.items() if k != "length"})
+    detector = TriInfoDetector(hidden_size=16, epochs=3, vae_epochs=3).fit(train, seed=1)
+    rollout = train[3]
+    monitor = detector.monitor()
+    streamed = [monitor.step(rollout.state_emb[t], rollout.action_emb[t]).score for t in range(rollout.length)]
+    np.testing.assert_allclose(streamed, detector.score(RolloutSet([rollout]))[0], rtol=1e-6, atol=1e-6)
+    loaded = load_detector(save_detector(detector, tmp_path / "vae"))
+    np.testing.assert_array_equal(loaded.score(train[:3])[2], detector.score(train[:3])[2])
+
+
+def test_unseen_policy_is_refused_or_fitted_on_request():
+    train = make_synthetic_rollouts(16, seed=6, length=(25, 35), policy="act")
+    other = make_synthetic_rollouts(6, seed=7, length=(25, 35), policy="diffusion", id_prefix="other")
+    detector = TriInfoDetector(projection="pca", hidden_size=8, epochs=2).fit(train)
+    with pytest.raises(ValueError, match="no projection was trained for policy 'diffusion'.*unseen_policy='fit'"):
+        detector.score(other)
+    transductive = TriInfoDetector(projection="pca", hidden_size=8, epochs=2, unseen_policy="fit").fit(train)
+    assert [len(s) for s in transductive.score(other)] == list(other.lengths())
+    with pytest.raises(ValueError, match="several policies"):
+        TriInfoDetector(projection="pca", hidden_size=8, epochs=2).fit(train + other).monitor()
+
+
+def test_logreg_is_a_weaker_but_working_baseline(data):
+    train, _, test = data
+    detector = LogRegDetector(projection="pca").fit(train)
+    assert 0.6 <= auc_max_pooled(detector.score(test), test.labels())
+
+
+def test_bad_parameters_fail_at_construction():
+    with pytest.raises(ValueError, match="unknown metric"):
+        TriInfoDetector(metrics=("h_x",))
+    with pytest.raises(ValueError, match="k=40 is too large"):
+        TriInfoDetector(k=40)
+    with pytest.raises(ValueError, match="unseen_policy"):
+        TriInfoDetector(unseen_policy="guess")
+
+
+@pytest.mark.parametrize("detector", [
+    TriInfoDetector(hidden_size=16, epochs=3, vae_epochs=3),
+    TriInfoDetector(metrics=("i_s_s1",), projection="pca", hidden_size=16, epochs=3),
+    LogRegDetector(vae_epochs=3),
+], ids=["tri-info-small", "info-single-pca", "logreg"])
+def test_variants_conform(detector):
+    assert len(check_detector(detector)) == 9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("detector_id", ["tri-info", "tri-info-8", "logreg"] + [f"info:{m}" for m in (
+    "h_s", "h_a", "i_s_a", "i_a_s1", "i_as_s1", "i_ss1_a", "i_s_s1", "i_a_a1")])
+def test_every_registered_variant_conforms_with_its_defaults(detector_id):
+    assert len(check_detector(detector_id)) == 9
+
+
+def test_registered_ids():
+    ids = harness.registered("detectors")
+    assert {"tri-info", "tri-info-8", "logreg", "info:h_a", "info:i_ss1_a"} <= set(ids)
+    assert harness.make_detector("tri-info-8").metrics == ("h_s", "h_a", "i_s_a", "i_a_s1", "i_as_s1", "i_ss1_a",
+                                                           "i_s_s1", "i_a_a1")
+    assert harness.make_detector("info:h_s").metrics == ("h_s",)

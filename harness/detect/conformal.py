@@ -16,7 +16,11 @@ rollout of T steps sits at t / (T − 1)). Two variants:
   finite-sample index R_(⌈(n₂ + 1)(1 − α)⌉). The guarantee is over the whole
   curve: a new success alarms anywhere with probability ≤ α.
 
-A rollout alarms at the first step whose score is strictly above θ.
+A rollout alarms at the first step whose score is strictly above θ, by more
+than a relative 1e-9 (:data:`TIE_TOLERANCE`). During the warm-up every rollout
+has the same score, so θ equals it exactly there; the tolerance keeps
+rounding differences between offline and online evaluation from turning that
+tie into an alarm.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 from harness.errors import NotFittedError
 
 METHODS = ("pointwise", "band")
+TIE_TOLERANCE = 1e-9
 
 
 def progress_of(length: int) -> np.ndarray:
@@ -132,10 +137,15 @@ class FunctionalCP:
             raise NotFittedError("FunctionalCP is not fitted yet: call fit(calibration success scores) first")
         return np.interp(progress, self.grid_, self.threshold_)
 
+    def exceeds(self, scores: np.ndarray | float, progress: np.ndarray | float) -> np.ndarray | bool:
+        """Whether ``scores`` at normalised times ``progress`` are above θ (beyond the tie tolerance)."""
+        threshold = self.threshold(progress)
+        return np.asarray(scores) > threshold + TIE_TOLERANCE * np.maximum(1.0, np.abs(threshold))
+
     def alarm_step(self, scores: np.ndarray) -> int | None:
-        """The first step whose score is strictly above θ, or None."""
+        """The first step whose score is above θ, or None."""
         scores = np.asarray(scores, dtype=np.float64)
-        above = np.flatnonzero(scores > self.threshold(progress_of(len(scores))))
+        above = np.flatnonzero(self.exceeds(scores, progress_of(len(scores))))
         return int(above[0]) if len(above) else None
 
     def alarm_progress(self, scores: Sequence[np.ndarray]) -> np.ndarray:

@@ -72,9 +72,11 @@ class ModeDiagnoser:
         """z of (T, m) values at normalised times ``progress`` (or one (m,) row at one time)."""
         if not hasattr(self, "mean_"):
             raise NotFittedError("ModeDiagnoser is not fitted yet: call fit(signals, success values) first")
-        progress = np.atleast_1d(progress)
-        mean = np.stack([np.interp(progress, self.grid_, self.mean_[:, q]) for q in range(len(self.signals_))], 1)
-        std = np.stack([np.interp(progress, self.grid_, self.std_[:, q]) for q in range(len(self.signals_))], 1)
+        position = np.clip(np.atleast_1d(progress), 0.0, 1.0) * (len(self.grid_) - 1)
+        low = np.minimum(position.astype(int), len(self.grid_) - 2)
+        weight = (position - low)[:, None]
+        mean = self.mean_[low] * (1 - weight) + self.mean_[low + 1] * weight
+        std = self.std_[low] * (1 - weight) + self.std_[low + 1] * weight
         z = (np.atleast_2d(values) - mean) / std
         return z if np.ndim(values) == 2 else z[0]
 

@@ -11,15 +11,17 @@ stratified validation split is available with ``validation_fraction > 0``
 (the best epoch's weights are kept); it is off by default.
 
 Training runs in float32. Inference runs in float64 (a copy of the weights),
-batched or one step at a time (:meth:`SignalGRU.stepper`); the two agree to
+batched or one step at a time (:class:`StackedGRUStepper`); the two agree to
 about 1e-12, which is what lets an online monitor reproduce offline scores.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, Self
 
+import numba
 import numpy as np
 
 from harness.errors import NotFittedError
@@ -183,10 +185,6 @@ class SignalGRU:
                 out.extend(probabilities[row, :len(s)].copy() for row, s in enumerate(chunk))
         return out
 
-    def stepper(self) -> StackedGRUStepper:
-        """A one-step-at-a-time evaluator with the same float64 weights, for online monitors."""
-        return StackedGRUStepper([self])
-
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to rebuild the fitted model (see :meth:`from_state_dict`)."""
         if not hasattr(self, "model_"):
@@ -210,9 +208,11 @@ class SignalGRU:
 class StackedGRUStepper:
     """Steps several fitted SignalGRUs (same hidden size, input dimension 1) at once, carrying their hidden states.
 
-    Pure NumPy float64 on the GRUs' weights: one batched matrix product per
-    step for all signals. It follows torch's GRU equations (gates r, z, n in
-    that order) and agrees with :meth:`SignalGRU.predict_proba` to about 1e-15.
+    A compiled kernel follows torch's GRU equations (gates r, z, n in that
+    order). The weights are stored as float32, which they are exactly (the
+    models train in float32), and every product and sum runs in float64, so
+    the results agree with :meth:`SignalGRU.predict_proba` to about 1e-15
+    while a step reads half the memory that float64 weights would need.
     """
 
     def __init__(self, grus: Sequence[SignalGRU]) -> None:
@@ -220,15 +220,15 @@ class StackedGRUStepper:
         if len({m.gru.hidden_size for m in models}) != 1 or any(m.gru.input_size != 1 for m in models):
             raise ValueError("StackedGRUStepper needs GRUs with one hidden size and input dimension 1")
 
-        def stacked(get):
-            return np.stack([get(m).detach().double().numpy() for m in models])
+        def stacked(get, dtype=np.float64):
+            return np.ascontiguousarray(np.stack([get(m).detach().double().numpy() for m in models]).astype(dtype))
 
         self._hidden_size = models[0].gru.hidden_size
         self._w_ih = stacked(lambda m: m.gru.weight_ih_l0[:, 0])
         self._b_ih = stacked(lambda m: m.gru.bias_ih_l0)
-        self._w_hh = stacked(lambda m: m.gru.weight_hh_l0)
+        self._w_hh = stacked(lambda m: m.gru.weight_hh_l0, np.float32)
         self._b_hh = stacked(lambda m: m.gru.bias_hh_l0)
-        self._head_1 = np.ascontiguousarray(stacked(lambda m: m.head[0].weight).transpose(0, 2, 1))
+        self._head_1 = stacked(lambda m: m.head[0].weight, np.float32)
         self._head_1_bias = stacked(lambda m: m.head[0].bias)
         self._head_2 = stacked(lambda m: m.head[3].weight[0])
         self._head_2_bias = stacked(lambda m: m.head[3].bias[0])
@@ -239,13 +239,38 @@ class StackedGRUStepper:
 
     def step(self, x: np.ndarray | float) -> np.ndarray:
         """Advance every GRU by one step with its input ``x[i]``; return each P(failure)."""
-        size = self._hidden_size
-        gates_in = self._w_ih * np.reshape(x, (-1, 1)) + self._b_ih
-        gates_h = np.matmul(self._w_hh, self._hidden[:, :, None])[:, :, 0] + self._b_hh
-        reset = 1.0 / (1.0 + np.exp(-(gates_in[:, :size] + gates_h[:, :size])))
-        update = 1.0 / (1.0 + np.exp(-(gates_in[:, size:2 * size] + gates_h[:, size:2 * size])))
-        candidate = np.tanh(gates_in[:, 2 * size:] + reset * gates_h[:, 2 * size:])
-        self._hidden = (1.0 - update) * candidate + update * self._hidden
-        hidden = np.maximum(np.matmul(self._hidden[:, None, :], self._head_1)[:, 0] + self._head_1_bias, 0.0)
-        logit = np.einsum("gi,gi->g", hidden, self._head_2) + self._head_2_bias
-        return 1.0 / (1.0 + np.exp(-logit))
+        out = np.empty(len(self._w_ih))
+        _gru_step(np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64), self._w_ih, self._b_ih, self._w_hh,
+                  self._b_hh, self._head_1, self._head_1_bias, self._head_2, self._head_2_bias, self._hidden, out)
+        return out
+
+
+@numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract"})
+def _dot(weights: np.ndarray, row: int, vector: np.ndarray) -> float:
+    total = 0.0
+    for j in range(vector.shape[0]):
+        total += np.float64(weights[row, j]) * vector[j]
+    return total
+
+
+@numba.njit(nogil=True, cache=True)
+def _gru_step(x: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray, b_hh: np.ndarray,
+              head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray, head_2_bias: np.ndarray,
+              hidden: np.ndarray, out: np.ndarray) -> None:
+    signals, size = hidden.shape
+    gates_h = np.empty(3 * size)
+    for g in range(signals):
+        h = hidden[g].copy()
+        for row in range(3 * size):
+            gates_h[row] = _dot(w_hh[g], row, h) + b_hh[g, row]
+        for i in range(size):
+            r = 1.0 / (1.0 + math.exp(-(w_ih[g, i] * x[g] + b_ih[g, i] + gates_h[i])))
+            u = 1.0 / (1.0 + math.exp(-(w_ih[g, size + i] * x[g] + b_ih[g, size + i] + gates_h[size + i])))
+            n = math.tanh(w_ih[g, 2 * size + i] * x[g] + b_ih[g, 2 * size + i] + r * gates_h[2 * size + i])
+            hidden[g, i] = n + u * (h[i] - n)
+        logit = head_2_bias[g]
+        for row in range(head_1.shape[1]):
+            activation = _dot(head_1[g], row, hidden[g]) + head_1_bias[g, row]
+            if activation > 0.0:
+                logit += head_2[g, row] * activation
+        out[g] = 1.0 / (1.0 + math.exp(-logit))

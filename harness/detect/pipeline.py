@@ -13,7 +13,7 @@ from __future__ import annotations
 import abc
 import copy
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Self
 
 import numpy as np
@@ -34,10 +34,11 @@ class StepResult:
     ``p_fail`` is the fused mean probability of failure, ``score`` its
     z-normalised value (what :meth:`Detector.score` returns and the threshold
     applies to), ``threshold`` θ at this step's progress (NaN without
-    calibration), ``alarm`` whether ``score > threshold`` now, ``alarmed``
-    whether it has alarmed at any step so far, ``signals`` the z-normalised
-    signal values, ``mode`` the diagnosed failure mode and ``drivers`` the
-    signals beyond the diagnosis threshold.
+    calibration), ``alarm`` whether ``score > threshold`` now and ``alarmed``
+    whether it has alarmed at any step so far. ``signals`` (the z-normalised
+    signal values), ``mode`` (the diagnosed failure mode) and ``drivers`` (the
+    signals beyond the diagnosis threshold) are computed when read, so a
+    control loop that only checks ``alarm`` does not pay for the diagnosis.
     """
 
     p_fail: float
@@ -45,9 +46,29 @@ class StepResult:
     threshold: float
     alarm: bool
     alarmed: bool
-    signals: dict[str, float]
-    mode: str
-    drivers: tuple[str, ...]
+    names: tuple[str, ...] = field(repr=False)
+    z: np.ndarray = field(repr=False)
+    progress: float | None = field(repr=False)
+    diagnoser: ModeDiagnoser | None = field(repr=False)
+
+    @property
+    def signals(self) -> dict[str, float]:
+        return dict(zip(self.names, map(float, self.z)))
+
+    def _diagnosis(self) -> Diagnosis | None:
+        if self.diagnoser is None or self.progress is None:
+            return None
+        return self.diagnoser.mode_of(self.diagnoser.z_scores(self.z, self.progress))
+
+    @property
+    def mode(self) -> str:
+        diagnosis = self._diagnosis()
+        return "unknown" if diagnosis is None else diagnosis.mode
+
+    @property
+    def drivers(self) -> tuple[str, ...]:
+        diagnosis = self._diagnosis()
+        return () if diagnosis is None else diagnosis.drivers
 
 
 class SignalFusionDetector(Detector):
@@ -188,9 +209,9 @@ class SignalFusionDetector(Detector):
             policy = policies[0]
         return SignalMonitor(self, self._signal_stream(policy), horizon)
 
+    @abc.abstractmethod
     def signal_policies(self) -> list[str]:
-        """Policies the signals were fitted for (one projection each)."""
-        return [""]
+        """Policies the signals were fitted for (the monitor serves one of them)."""
 
 
 class SignalMonitor:
@@ -230,13 +251,8 @@ class SignalMonitor:
         score = (p_fail - self._mean) / self._std
         progress = min(self._t / (self.horizon - 1), 1.0) if self.horizon and self.horizon > 1 else None
         threshold = float(self._cp.threshold(progress)) if self._cp is not None and progress is not None else np.nan
-        alarm = bool(score > threshold)
+        alarm = bool(self._cp is not None and progress is not None and self._cp.exceeds(score, progress))
         self._alarmed |= alarm
-        mode, drivers = "unknown", ()
-        if self._diagnoser is not None and progress is not None:
-            diagnosis = self._diagnoser.mode_of(self._diagnoser.z_scores(z, progress))
-            mode, drivers = diagnosis.mode, diagnosis.drivers
         self._t += 1
         return StepResult(p_fail=p_fail, score=float(score), threshold=threshold, alarm=alarm, alarmed=self._alarmed,
-                          signals=dict(zip(detector.signal_names, map(float, z))), mode=mode, drivers=drivers)
-
+                          names=detector.signal_names, z=z, progress=progress, diagnoser=self._diagnoser)

@@ -11,9 +11,10 @@ normalised, step t of T at t / (T − 1).
   failures, with undetected failures counting as 1.0.
 * Length leakage: when an environment ends successful episodes early, episode
   length gives the label away. :func:`truncate_to_task_min_length` cuts every
-  rollout of a task to the task's shortest rollout (SAFE's ``task_min_step``)
-  before scoring and calibration; the evaluation entry point does this by
-  default.
+  rollout of a task to the task's shortest rollout (SAFE's ``task_min_step``).
+  Apply it to both the calibration and the test score curves before fitting
+  the threshold and evaluating; :func:`harness.eval.evaluate` takes the curves
+  as given.
 """
 
 from __future__ import annotations

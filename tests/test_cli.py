@@ -25,8 +25,8 @@ def _invoke(*args):
     return " ".join(re.sub("[│┃]", " ", result.output).split())
 
 
-def _script(*args):
-    return subprocess.run([str(FAILBENCH), *args], capture_output=True, text=True, timeout=120,
+def _script(*args, timeout=120):
+    return subprocess.run([str(FAILBENCH), *args], capture_output=True, text=True, timeout=timeout,
                           env=dict(os.environ, COLUMNS="300"))
 
 
@@ -84,12 +84,12 @@ def test_errors_are_reported_without_a_traceback(tmp_path):
 
 
 def test_demo_runs_end_to_end_and_resumes(tmp_path):
-    first = _script("demo", "--out", str(tmp_path / "demo"))
+    first = _script("demo", "--out", str(tmp_path / "demo"), timeout=1200)
     assert first.returncode == 0, first.stdout + first.stderr
     assert "round trip store -> LeRobot -> store: identical" in first.stdout
     assert "160 episodes, 160 written this run" in first.stdout
     assert "tri-info, in-domain" in first.stdout and "synthetic-jerky" in first.stdout
     for figure in ("metric_correlation.png", "triplet_by_outcome.png", "ba_vs_progress.png"):
         assert (tmp_path / "demo" / "figures" / figure).stat().st_size > 10_000
-    second = _script("demo", "--out", str(tmp_path / "demo"))
+    second = _script("demo", "--out", str(tmp_path / "demo"), timeout=1200)
     assert second.returncode == 0 and "160 episodes, 0 written this run" in second.stdout

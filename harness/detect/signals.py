@@ -52,6 +52,16 @@ class InfoSignals:
         self.seed = 0
         self.projections: dict[str, Projection] = {}
 
+    @classmethod
+    def of(cls, detector: Any) -> InfoSignals:
+        """An unfitted extractor configured from a detector's parameters of the same names.
+
+        Reads ``metrics``, ``window``, ``k``, ``projection``, ``latent_dim``,
+        ``vae_epochs``, ``unseen_policy`` and, when the detector has it, ``state_fields``.
+        """
+        return cls(detector.metrics, detector.window, detector.k, detector.projection, detector.latent_dim,
+                   detector.vae_epochs, getattr(detector, "state_fields", ("state_emb",)), detector.unseen_policy)
+
     def _new_projection(self) -> Projection:
         params: dict[str, Any] = {"state_fields": self.state_fields}
         if self.projection != "none":
@@ -116,12 +126,13 @@ class StreamingSignals:
         self._projection = projection
         self._estimators = estimators
         self._fields = tuple(state_fields)
+        self._extra_fields = [name for name in self._fields if name != "state_emb"]
 
     def reset(self) -> None:
         self._estimators.reset()
 
     def update(self, record: StepRecord, extra: dict[str, np.ndarray]) -> np.ndarray:
-        missing = [name for name in self._fields if name != "state_emb" and name not in extra]
+        missing = [name for name in self._extra_fields if name not in extra]
         if missing:
             raise ValueError(f"the projection also needs {missing} at every step; pass them as keywords to step()")
         rows = [np.asarray(record.state_emb if name == "state_emb" else extra[name], dtype=np.float64).reshape(1, -1)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from harness.info import kernels
+from harness.info.metrics import ENTROPY, MUTUAL_INFORMATION
 
 def as_samples(values: np.ndarray, name: str) -> np.ndarray:
     """``values`` as a finite float64 array (N, d); 1-D input is one column. Errors name the first bad row."""
@@ -55,7 +56,7 @@ def entropy_kl(x: np.ndarray, k: int = 5) -> float:
     """Kozachenko-Leonenko differential entropy of the samples ``x`` (N,) or (N, d), in nats."""
     x = as_samples(x, "x")
     k = check_k(k, len(x))
-    return _estimate([x], kernels.ENTROPY, k)
+    return _estimate([x], ENTROPY, k)
 
 
 def mi_ksg(x: np.ndarray, y: np.ndarray, k: int = 5) -> float:
@@ -64,7 +65,7 @@ def mi_ksg(x: np.ndarray, y: np.ndarray, k: int = 5) -> float:
     if len(x) != len(y):
         raise ValueError(f"x and y must have the same number of samples, got {len(x)} and {len(y)}")
     k = check_k(k, len(x))
-    return _estimate([x, y], kernels.MUTUAL_INFORMATION, k)
+    return _estimate([x, y], MUTUAL_INFORMATION, k)
 
 
 def _estimate(variables: list[np.ndarray], kind: int, k: int) -> float:

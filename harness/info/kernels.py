@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from scipy.special import digamma
 
-from harness.info.metrics import ENTROPY, MUTUAL_INFORMATION, NO_PART
+from harness.info.metrics import ENTROPY, NO_PART
 
 #: Relative size of the tie-breaking jitter: ``JITTER * max|x|`` (or ``JITTER`` for an all-zero input).
 JITTER = 1e-10

@@ -53,18 +53,14 @@ class TriInfoDetector(SignalFusionDetector):
         self.validation_fraction = validation_fraction
         self.fuse = None if fuse is None else tuple(fuse)
         self.diagnosis_threshold = diagnosis_threshold
-        self._extractor().metrics  # validates metrics, window and k now
-
-    def _extractor(self) -> InfoSignals:
-        return InfoSignals(self.metrics, self.window, self.k, self.projection, self.latent_dim, self.vae_epochs,
-                           self.state_fields, self.unseen_policy)
+        InfoSignals.of(self)  # validates metrics, window and k now
 
     @property
     def signal_names(self) -> tuple[str, ...]:
         return self.metrics
 
     def _fit_signals(self, train: RolloutSet, seed: int) -> None:
-        self.signals_ = self._extractor().fit(train, seed=seed)
+        self.signals_ = InfoSignals.of(self).fit(train, seed=seed)
 
     def _signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
         return self.signals_.compute(rollouts)
@@ -79,7 +75,7 @@ class TriInfoDetector(SignalFusionDetector):
         return self.signals_.to_state()
 
     def _load_signal_state(self, state: dict[str, Any]) -> None:
-        self.signals_ = self._extractor().load_state(state)
+        self.signals_ = InfoSignals.of(self).load_state(state)
 
     def _check_rollouts(self, rollouts: RolloutSet) -> None:
         super()._check_rollouts(rollouts)

@@ -27,16 +27,12 @@ class LogRegDetector(Detector):
         self.latent_dim = latent_dim
         self.vae_epochs = vae_epochs
         self.unseen_policy = unseen_policy
-        self._extractor()
-
-    def _extractor(self) -> InfoSignals:
-        return InfoSignals(self.metrics, self.window, self.k, self.projection, self.latent_dim, self.vae_epochs,
-                           unseen_policy=self.unseen_policy)
+        InfoSignals.of(self)  # validates metrics, window and k now
 
     def fit(self, train: RolloutSet, *, seed: int = 0) -> LogRegDetector:
         self._check_rollouts(train)
         train = train.load()
-        self.signals_ = self._extractor().fit(train, seed=seed)
+        self.signals_ = InfoSignals.of(self).fit(train, seed=seed)
         raw = self.signals_.compute(train)
         self.scaler_ = MetricScaler().fit(raw)
         self.model_ = fit_step_logreg([self.scaler_.transform(v) for v in raw], train.labels())

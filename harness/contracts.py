@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkab
 
 import numpy as np
 
-from harness.data import RolloutSet
+from harness.data import MissingFieldError, NotApplicableError, RolloutSet
 from harness.errors import MonitorUnavailableError, NotFittedError
 
 if TYPE_CHECKING:
@@ -64,6 +64,11 @@ class Detector(abc.ABC):
 
     #: Rollout fields the detector reads, e.g. ``("action_emb",)``.
     requires: ClassVar[tuple[str, ...]] = ()
+    #: What to do about a missing field, appended to the error: ``{"latent": "collect with ..."}``.
+    field_hints: ClassVar[dict[str, str]] = {}
+    #: Fields whose per-step shape the fitted model is bound to (embedding-space models):
+    #: scoring rollouts of other dimensions raises :class:`NotApplicableError` rather than padding.
+    bound_fields: ClassVar[tuple[str, ...]] = ()
 
     @abc.abstractmethod
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
@@ -103,11 +108,47 @@ class Detector(abc.ABC):
     def _check_rollouts(self, rollouts: RolloutSet) -> None:
         if not isinstance(rollouts, RolloutSet):
             raise TypeError(f"{type(self).__name__} takes a RolloutSet, got {type(rollouts).__name__}")
-        rollouts.require(self.requires, by=type(self).__name__)
+        try:
+            rollouts.require(self.requires, by=type(self).__name__)
+        except MissingFieldError as error:
+            hint = self.field_hints.get(error.field or "")
+            if hint is None:
+                raise
+            raise MissingFieldError(f"{error.problem}; {hint}", episode_id=error.episode_id,
+                                    field=error.field) from None
+
+    def _bind_shapes(self, train: RolloutSet, fields: tuple[str, ...] | None = None) -> None:
+        """Remember the per-step shapes of ``fields`` (default :attr:`bound_fields`) in the training set."""
+        self.bound_shapes_ = {name: train.shape(name) for name in (self.bound_fields if fields is None else fields)}
+
+    def _check_shapes(self, rollouts: RolloutSet) -> None:
+        """Refuse rollouts whose :attr:`bound_fields` differ in shape from the training set's."""
+        for name, trained in self.bound_shapes_.items():
+            shape = rollouts.shape(name)
+            if shape != trained:
+                raise NotApplicableError(
+                    f"n/a: {name} dims {_dims(trained)} vs {_dims(shape)}: {type(self).__name__} is bound to the "
+                    f"embedding space it was trained on and does not pad or truncate; train it on these rollouts' "
+                    f"policy")
 
     def __repr__(self) -> str:
         params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"{type(self).__name__}({params})"
+
+
+def _dims(shape: tuple[int, ...]) -> str:
+    return "x".join(map(str, shape))
+
+
+@runtime_checkable
+class NativelyCalibrated(Protocol):
+    """A detector that also has its own published alarm rule, reported beside the harness's functional CP."""
+
+    def calibrate_native(self, calibration: RolloutSet, *, alpha: float) -> Any:
+        """Fit the native alarm rule on the calibration set (its successes); return ``self``."""
+
+    def native_alarm_steps(self, rollouts: RolloutSet) -> list[int | None]:
+        """Each rollout's first alarm step under the native rule, or None."""
 
 
 class EnvPlugin(abc.ABC):

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
-from harness.data.errors import FailbenchDataError, MissingFieldError, RolloutValidationError, StoreError
+from harness.data.errors import (
+    FailbenchDataError,
+    MissingFieldError,
+    NotApplicableError,
+    RolloutValidationError,
+    StoreError,
+)
 
 __all__ = [
     "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError", "MonitorUnavailableError",
-    "NotFittedError", "PluginUnavailableError", "RolloutValidationError", "StoreError", "UnknownPluginError",
+    "NotApplicableError", "NotFittedError", "PluginUnavailableError", "RolloutValidationError", "StoreError", "UnknownPluginError",
 ]
 
 

@@ -1,4 +1,4 @@
-"""Float64 NumPy copies of small torch networks, for inference that is identical in batch and one row at a time.
+"""Small torch MLPs and float64 NumPy copies of small torch networks, for inference that is identical in batch and one row at a time.
 
 Online monitors evaluate one step at a time, offline scoring evaluates whole
 rollouts; both go through these layers so the numbers agree to rounding
@@ -7,6 +7,7 @@ rollouts; both go through these layers so the numbers agree to rounding
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from typing import Any
 
@@ -28,8 +29,19 @@ def _layer_norm(weight: np.ndarray, bias: np.ndarray, eps: float) -> Layer:
     return apply
 
 
+def torch_mlp(sizes: list[int], activation: str = "relu") -> Any:
+    """A torch ``Sequential`` of Linear layers of ``sizes`` with ``"relu"`` or ``"silu"`` between them."""
+    from torch import nn
+
+    make_activation = {"relu": nn.ReLU, "silu": nn.SiLU}[activation]
+    layers: list[Any] = []
+    for fan_in, fan_out in itertools.pairwise(sizes):
+        layers += [nn.Linear(fan_in, fan_out), make_activation()]
+    return nn.Sequential(*layers[:-1])
+
+
 def numpy_layers(module: Any) -> list[Layer]:
-    """The layers of a torch ``Linear``/``Sequential`` of Linear, LayerNorm, (Leaky)ReLU, Dropout, Sigmoid."""
+    """The layers of a torch ``Linear``/``Sequential`` of Linear, LayerNorm, (Leaky)ReLU, SiLU, Dropout, Sigmoid."""
     from torch import nn
 
     modules = list(module) if isinstance(module, nn.Sequential) else [module]
@@ -45,6 +57,8 @@ def numpy_layers(module: Any) -> list[Layer]:
             layers.append(lambda x, slope=slope: np.where(x >= 0, x, slope * x))
         elif isinstance(layer, nn.ReLU):
             layers.append(lambda x: np.maximum(x, 0.0))
+        elif isinstance(layer, nn.SiLU):
+            layers.append(lambda x: x / (1.0 + np.exp(-x)))
         elif isinstance(layer, nn.Sigmoid):
             layers.append(lambda x: 1.0 / (1.0 + np.exp(-x)))
         elif not isinstance(layer, nn.Dropout):  # dropout is the identity at inference

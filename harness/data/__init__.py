@@ -3,7 +3,13 @@
 This package imports nothing else of failbench, so every other part may depend on it.
 """
 
-from harness.data.errors import FailbenchDataError, MissingFieldError, RolloutValidationError, StoreError
+from harness.data.errors import (
+    FailbenchDataError,
+    MissingFieldError,
+    NotApplicableError,
+    RolloutValidationError,
+    StoreError,
+)
 from harness.data.rollout import (
     HEADER_FIELDS,
     OPTIONAL_STEP_FIELDS,
@@ -18,6 +24,6 @@ from harness.data.store import SCHEMA_VERSION, RolloutStore
 
 __all__ = [
     "HEADER_FIELDS", "OPTIONAL_STEP_FIELDS", "REQUIRED_STEP_FIELDS", "SCHEMA_VERSION", "STEP_FIELDS",
-    "STEP_FIELD_NDIM", "EpisodeInfo", "FailbenchDataError", "MissingFieldError", "Rollout", "RolloutSet",
+    "STEP_FIELD_NDIM", "EpisodeInfo", "FailbenchDataError", "MissingFieldError", "NotApplicableError", "Rollout", "RolloutSet",
     "RolloutStore", "RolloutValidationError", "StoreError",
 ]

@@ -37,7 +37,14 @@ class RolloutValidationError(FailbenchDataError):
         return RolloutValidationError(self.problem, episode_id=self.episode_id, field=self.field, source=source)
 
 
-class MissingFieldError(RolloutValidationError):
+class NotApplicableError(FailbenchDataError):
+    """A detector cannot be applied to these rollouts: a field it reads is absent, too small or of other dimensions.
+
+    Protocols record such a cell as "n/a" with this message instead of failing the run.
+    """
+
+
+class MissingFieldError(RolloutValidationError, NotApplicableError):
     """A consumer (usually a detector) requires a rollout field that some episode lacks."""
 
 

@@ -11,7 +11,11 @@ of two modes:
   to them (only observation noise moves it), an action-state decoupling.
 
 Every array field is filled, including ``obs_state``, ``latent`` and
-``sampled_chunks`` (N noisy chunks of the next H actions, wider after onset).
+``sampled_chunks``: at every policy call (every ``exec_horizon`` steps, held
+in between) N noisy predictions of the next H actions. Sample 0 is the
+executed chunk, exact over its first ``exec_horizon`` steps. After the onset of
+a failure the samples spread out and each call's predictions shift by a fresh
+random offset, so consecutive chunks disagree (temporal inconsistency).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ def make_synthetic_rollouts(
     action_emb_dim: int = 12,
     n_samples: int = 4,
     chunk_horizon: int = 5,
+    exec_horizon: int = 2,
     optional_fields: bool = True,
     policy: str = "synthetic",
     env: str = "synthetic:reach",
@@ -51,6 +56,8 @@ def make_synthetic_rollouts(
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     if not 0.0 <= failure_rate <= 1.0:
         raise ValueError(f"failure_rate must be in [0, 1], got {failure_rate}")
+    if not 1 <= exec_horizon <= chunk_horizon:
+        raise ValueError(f"exec_horizon must be in 1..chunk_horizon={chunk_horizon}, got {exec_horizon}")
     if length[0] < 2 or length[1] < length[0]:
         raise ValueError(f"length must be a range (lo, hi) with 2 <= lo <= hi, got {length}")
     projection_rng = np.random.default_rng([seed, 2**31])
@@ -82,24 +89,32 @@ def make_synthetic_rollouts(
             action_emb = action_emb + rng.normal(scale=0.05, size=action_emb.shape)
         optional = {}
         if optional_fields:
-            spread = np.full(steps, 0.05)
-            if failed:
-                spread[onset:] = 0.5
-            future = np.stack([actions[np.minimum(np.arange(t, t + chunk_horizon), steps - 1)] for t in range(steps)])
-            noise = rng.normal(size=(steps, n_samples, chunk_horizon, action_dim)) * spread[:, None, None, None]
             optional = {
                 "obs_state": states,
                 "latent": np.concatenate([state_emb, action_emb], axis=1),
-                "sampled_chunks": future[:, None] + noise,
+                "sampled_chunks": _sampled_chunks(rng, actions, onset, n_samples, chunk_horizon, exec_horizon),
             }
         rollouts.append(Rollout(
             episode_id=f"{id_prefix}-{seed}-{index:04d}", policy=policy, env=env, task=env.split(":")[-1],
             domain=domain, seed=seed * 100_003 + index, success=not failed, actions=actions,
             state_emb=state_emb.astype(np.float32), action_emb=action_emb.astype(np.float32),
-            exec_horizon=chunk_horizon if optional_fields else None, failure_mode=mode, failure_onset=onset,
+            exec_horizon=exec_horizon if optional_fields else None, failure_mode=mode, failure_onset=onset,
             meta={"generator": "harness.data.synthetic"}, **optional,
         ))
     return RolloutSet(rollouts)
+
+
+def _sampled_chunks(rng: np.random.Generator, actions: np.ndarray, onset: int | None, n_samples: int,
+                    horizon: int, exec_horizon: int) -> np.ndarray:
+    steps, action_dim = actions.shape
+    calls = np.arange(0, steps, exec_horizon)
+    future = np.stack([actions[np.minimum(np.arange(t, t + horizon), steps - 1)] for t in calls])
+    failing = calls >= onset if onset is not None else np.zeros(len(calls), dtype=bool)
+    spread = np.where(failing, 0.5, 0.05)
+    noise = rng.normal(size=(len(calls), n_samples, horizon, action_dim)) * spread[:, None, None, None]
+    noise[:, 0, :exec_horizon] = 0.0
+    offsets = rng.normal(scale=0.5, size=(len(calls), 1, 1, action_dim)) * failing[:, None, None, None]
+    return np.repeat(future[:, None] + noise + offsets, exec_horizon, axis=0)[:steps]
 
 
 def _smooth_walk(rng: np.random.Generator, steps: int, dim: int) -> np.ndarray:

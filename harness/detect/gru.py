@@ -59,7 +59,8 @@ def _as_sequences(sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def _padded(sequences: list[np.ndarray], dtype: Any) -> tuple[Any, Any]:
+def padded_batch(sequences: list[np.ndarray], dtype: Any) -> tuple[Any, Any]:
+    """Sequences (T_i, d) zero-padded to a torch batch (B, T_max, d), and the (B, T_max) mask of real steps."""
     import torch
 
     length = max(len(s) for s in sequences)
@@ -155,7 +156,7 @@ class SignalGRU:
     def _loss(self, sequences: list[np.ndarray], target: Any) -> Any:
         import torch
 
-        inputs, mask = _padded(sequences, torch.float32)
+        inputs, mask = padded_batch(sequences, torch.float32)
         logits = self.model_(inputs)
         per_step = torch.nn.functional.binary_cross_entropy_with_logits(
             logits, target[:, None].expand_as(logits), reduction="none")
@@ -180,7 +181,7 @@ class SignalGRU:
         with torch.no_grad():
             for start in range(0, len(sequences), batch_size):
                 chunk = sequences[start:start + batch_size]
-                inputs, _ = _padded(chunk, torch.float64)
+                inputs, _ = padded_batch(chunk, torch.float64)
                 probabilities = torch.sigmoid(model(inputs)).numpy()
                 out.extend(probabilities[row, :len(s)].copy() for row, s in enumerate(chunk))
         return out

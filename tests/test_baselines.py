@@ -1,0 +1,132 @@
+"""The baseline detector plugins: conformance, detection on their own signal, chance without it, n/a paths, native rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness import make_detector
+from harness.contracts import NativelyCalibrated
+from harness.data import MissingFieldError, NotApplicableError, RolloutSet
+from harness.eval.metrics import auc_max_pooled
+from harness.testing import check_detector
+from tests.baseline_cases import make_case
+
+GRU = {"hidden_size": 32, "epochs": 15}
+#: id -> (small parameters, effects its signal sees, effects it must not react to)
+CASES = {
+    "safe-mlp": ({"epochs": 30}, ("latent",), ()),
+    "safe-lstm": ({"epochs": 30, "hidden_size": 64}, ("latent",), ()),
+    "stac": ({}, ("inconsistent",), ("wide",)),
+    "stac-single": ({}, ("inconsistent",), ()),
+    "gru-stac": (GRU, ("inconsistent",), ("wide",)),
+    "fiper-ace": (GRU, ("spread",), ()),
+    "fiper": ({"epochs": 10}, ("state", "spread"), ()),
+    "fail-detect": ({"epochs": 10}, ("state",), ()),
+    "fail-detect-rnd": ({"epochs": 10}, ("state",), ()),
+    "var": (GRU, ("actions",), ()),
+    "knn": (GRU, ("actions",), ()),
+    "cos": (GRU, ("actions",), ()),
+    "grad": (GRU, ("actions",), ()),
+}
+CONFORMANCE = {name: {**params, "epochs": 3} if "epochs" in params else params for name, (params, _, _) in CASES.items()}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_baseline_passes_check_detector(name):
+    assert len(check_detector(make_detector(name, **CONFORMANCE[name]))) == 9
+
+
+def _auc(name: str, effects: tuple[str, ...]) -> float:
+    params = CASES[name][0]
+    detector = make_detector(name, **params).fit(make_case(effects, seed=0), seed=0)
+    test = make_case(effects, seed=1)
+    return auc_max_pooled(detector.score(test), test.labels())
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_baseline_detects_failures_in_its_own_signal(name):
+    assert _auc(name, CASES[name][1]) >= 0.75
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_baseline_is_near_chance_without_its_signal(name):
+    assert 0.3 <= _auc(name, CASES[name][2]) <= 0.7
+
+
+# -- n/a paths ------------------------------------------------------------------------------------
+
+def _without(rollouts: RolloutSet, **changes) -> RolloutSet:
+    return RolloutSet(r.replace(**changes) for r in rollouts)
+
+
+@pytest.mark.parametrize("name", ["stac", "stac-single", "gru-stac", "fiper-ace", "fiper"])
+def test_chunk_detectors_without_samples_say_how_to_collect_them(name):
+    rollouts = _without(make_case(n=6), sampled_chunks=None)
+    with pytest.raises(MissingFieldError, match=r"sampled_chunks.*--sample-chunks N") as caught:
+        make_detector(name).fit(rollouts)
+    assert isinstance(caught.value, NotApplicableError)
+
+
+@pytest.mark.parametrize("name", ["stac", "gru-stac", "fiper-ace", "fiper"])
+def test_sampling_detectors_refuse_a_deterministic_policy(name):
+    rollouts = make_case(n=6, n_samples=1)
+    with pytest.raises(NotApplicableError, match=r"n/a: .*at least 2 sampled chunks per call, these rollouts have 1"):
+        make_detector(name).fit(rollouts)
+
+
+def test_stac_single_runs_on_a_deterministic_policys_executed_chunk():
+    rollouts = make_case(n=6, n_samples=1)
+    scores = make_detector("stac-single").fit(rollouts).score(rollouts)
+    assert all(np.isfinite(s).all() for s in scores)
+
+
+def test_stac_refuses_chunks_that_do_not_overlap():
+    rollouts = make_case(n=4, horizon=2, exec_horizon=2)
+    with pytest.raises(NotApplicableError, match="do not overlap"):
+        make_detector("stac").fit(rollouts)
+
+
+@pytest.mark.parametrize("name, field", [("safe-mlp", "latent"), ("fail-detect", "state_emb"),
+                                         ("fail-detect-rnd", "state_emb"), ("fiper", "state_emb")])
+def test_embedding_detectors_refuse_other_dimensions(name, field):
+    detector = make_detector(name, epochs=1).fit(make_case(n=8, emb_dim=8))
+    other = make_case(n=4, emb_dim=5, seed=3, policy="other")
+    with pytest.raises(NotApplicableError, match=rf"n/a: {field} dims 8 vs 5"):
+        detector.score(other)
+
+
+def test_safe_without_latent_names_the_field_and_the_fix():
+    with pytest.raises(MissingFieldError, match=r"latent.*policy adapter that records it"):
+        make_detector("safe-mlp").fit(_without(make_case(n=4), latent=None))
+
+
+# -- native rules ---------------------------------------------------------------------------------
+
+def test_stac_native_rule_is_the_quantile_of_success_maxima():
+    train, calibration = make_case(("inconsistent",), n=20, seed=0), make_case(("inconsistent",), n=40, seed=1)
+    detector = make_detector("stac").fit(train)
+    assert isinstance(detector, NativelyCalibrated)
+    detector.calibrate_native(calibration, alpha=0.05)
+    maxima = [s.max() for s in detector.score(calibration.successes())]
+    assert detector.native_rule_.threshold_ == pytest.approx(np.quantile(maxima, 0.95))
+    steps = detector.native_alarm_steps(calibration)
+    for step, curve in zip(steps, detector.score(calibration)):
+        expected = np.flatnonzero(curve >= detector.native_rule_.threshold_)
+        assert step == (int(expected[0]) if len(expected) else None)
+    labels = calibration.labels()
+    assert np.mean([steps[i] is not None for i in np.flatnonzero(labels == 1)]) >= 0.9
+
+
+def test_fiper_native_rule_needs_both_indicators():
+    calibration = make_case(n=40, seed=1)
+    detector = make_detector("fiper", epochs=5).fit(make_case(n=40, seed=0)).calibrate_native(calibration, alpha=0.1)
+    novel_only, uncertain_only, both = (make_case(effects, n=20, seed=2) for effects in
+                                        [("state",), ("spread",), ("state", "spread")])
+
+    def alarm_rate(rollouts: RolloutSet) -> float:
+        steps = detector.native_alarm_steps(rollouts)
+        return float(np.mean([steps[i] is not None for i in np.flatnonzero(rollouts.labels() == 1)]))
+
+    assert alarm_rate(both) >= 0.9
+    assert alarm_rate(novel_only) <= 0.3 and alarm_rate(uncertain_only) <= 0.3

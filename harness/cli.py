@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Optional, TypeVar
+from typing import Annotated, Any, Optional, TypeVar
 
 import typer
 from rich.console import Console
@@ -118,11 +119,17 @@ def import_lerobot_command(
     console.print(f"imported {len(new)} episode(s) into {out} ({len(rollouts) - len(new)} already there)")
 
 
-def _parse_mapping(item: str) -> tuple[str, str]:
-    field, separator, feature = item.partition("=")
-    if not separator or not field or not feature:
-        raise typer.BadParameter(f"expected FIELD=FEATURE, got {item!r}", param_hint="--feature")
-    return field, feature
+def _parse_mapping(item: str, option: str = "--feature", *, json_values: bool = False) -> tuple[str, Any]:
+    """``KEY=VALUE`` of a repeatable option; with ``json_values`` the value is parsed as JSON when it is JSON."""
+    key, separator, value = item.partition("=")
+    if not separator or not key or not value:
+        raise typer.BadParameter(f"expected KEY=VALUE, got {item!r}", param_hint=option)
+    if json_values:
+        try:
+            return key, json.loads(value)
+        except ValueError:
+            return key, value
+    return key, value
 
 
 @app.command("export-lerobot")
@@ -143,6 +150,189 @@ def export_lerobot_command(
     path = export_lerobot(rollouts, out, repo_id=repo_id, fps=fps,
                           progress=lambda items: _progress(items, "exporting"))
     console.print(f"exported {len(rollouts)} episode(s) to {path}")
+
+
+@app.command("train-policy")
+def train_policy_command(
+    policy: Annotated[str, typer.Option(help="lerobot-act or lerobot-diffusion.")],
+    env: Annotated[str, typer.Option(help="Environment id whose scripted expert records the demonstrations.")],
+    out: Annotated[Path, typer.Option("--out", help="New checkpoint folder.")],
+    demos: Annotated[int, typer.Option(help="Successful expert demonstrations to record.")] = 50,
+    steps: Annotated[int, typer.Option(help="Optimisation steps.")] = 2000,
+    batch_size: Annotated[int, typer.Option(help="Samples per step.")] = 32,
+    seed: Annotated[int, typer.Option(help="Seed of the demonstrations (first episode seed) and of training.")] = 0,
+    obs_mode: Annotated[str, typer.Option(help="state (state + env_state) or rgb (state + camera).")] = "state",
+    config: Annotated[Optional[list[str]], typer.Option(
+        "--set", help="Override a LeRobot config field, KEY=VALUE with a JSON value (repeatable).")] = None,
+) -> None:
+    """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from plugins.policies.training import train_policy
+
+    overrides = dict(_parse_mapping(item, "--set", json_values=True) for item in config or [])
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[loss]}"),
+                  TimeElapsedColumn(), console=console) as bar:
+        tasks = {"demos": bar.add_task("recording demos", total=demos, loss=""),
+                 "train": bar.add_task("training", total=steps, loss="")}
+
+        def report(stage: str, done: int, total: int, loss: float | None) -> None:
+            bar.update(tasks[stage], completed=done, total=total, loss="" if loss is None else f"loss {loss:.4f}")
+
+        info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
+                            obs_mode=obs_mode, overrides=overrides, progress=report)
+    console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {env} for {info.steps} "
+                  f"steps, final loss {info.final_loss:.4f} -> {out}")
+
+
+@app.command("collect")
+def collect_command(
+    env: Annotated[str, typer.Option(help="Environment id, e.g. maniskill:PickCube-v1.")],
+    policy: Annotated[str, typer.Option(help="POLICY or POLICY:CHECKPOINT, e.g. scripted or lerobot-act:ckpt/.")],
+    episodes: Annotated[int, typer.Option(help="Episodes (seeds) per injection mode.")],
+    out: Annotated[Path, typer.Option("--out", help="RolloutStore to append to (created if missing).")],
+    inject: Annotated[str, typer.Option(help="Injection modes, comma-separated; '+' joins injections applied "
+                                             "together (drop+obs_noise).")] = "none",
+    workers: Annotated[int, typer.Option(help="Parallel worker processes (or Ray tasks in flight).")] = 2,
+    executor: Annotated[str, typer.Option(help="local (worker processes) or ray.")] = "local",
+    address: Annotated[Optional[str], typer.Option(help="Ray cluster address (ray only; default: a new local "
+                                                        "cluster).")] = None,
+    seed: Annotated[int, typer.Option(help="First episode seed.")] = 0,
+    option: Annotated[Optional[list[str]], typer.Option(
+        help="Policy option KEY=VALUE with a JSON value, e.g. noise=0.3 or samples=16 (repeatable).")] = None,
+    name: Annotated[Optional[str], typer.Option(help="Policy name recorded in rollouts (default from the "
+                                                     "policy, checkpoint and options).")] = None,
+    obs_mode: Annotated[str, typer.Option(help="Env observations: state or rgb.")] = "state",
+    timeout: Annotated[float, typer.Option(help="Seconds per episode before its worker is killed.")] = 300.0,
+) -> None:
+    """Collect rollouts in parallel into a store; rerun the same command to resume (no duplicates, no gaps)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from rich.markup import escape
+
+    from harness.collect.collector import PolicyRef, collect
+
+    options = dict(_parse_mapping(item, "--option", json_values=True) for item in option or [])
+    ref = PolicyRef.parse(policy, options, name=name)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task(escape(f"{ref.name} on {env}"), total=None, rate="")
+
+        def report(state) -> None:
+            rate = f"success {state.success_rate:.0%}" if state.done > state.errored else ""
+            errors = f", {state.errored} errored" if state.errored else ""
+            bar.update(task, completed=state.done, total=state.total,
+                       rate=f"{rate} {state.steps_per_s:.0f} steps/s{errors}")
+
+        summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
+                          executor=executor, address=address, timeout_s=timeout, env_options={"obs_mode": obs_mode},
+                          progress=report)
+    console.print(escape(str(summary)))
+    if summary.errors.errored:
+        raise typer.Exit(code=1)
+
+
+@app.command("run")
+def run_command(
+    matrix: Annotated[Path, typer.Argument(help="A protocol matrix TOML file.")],
+    out: Annotated[Path, typer.Option(help="Run directory (resumes if it exists).")],
+    executor: Annotated[str, typer.Option(help="Where cells run: 'local' worker processes or 'ray' tasks.")] = "local",
+    workers: Annotated[int, typer.Option(help="Cells run at once (worker processes, or Ray tasks in flight).")] = 1,
+    address: Annotated[str | None, typer.Option(help="Ray cluster address (ray executor only; default: a new "
+                                                     "local cluster).")] = None,
+) -> None:
+    """Run every unfinished cell of a protocol matrix: protocol x detector x parameters x seed."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from harness.protocols import EXECUTORS, MatrixError, load_matrix, run_matrix
+
+    try:
+        parsed = load_matrix(matrix)
+        if executor not in EXECUTORS:
+            raise MatrixError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    except MatrixError as error:
+        console.print(f"[red]{error}[/red]")
+        raise typer.Exit(2) from None
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=console) as bar:
+        task = bar.add_task("cells", total=None)
+
+        def report(done: int, total: int, result: dict) -> None:
+            bar.update(task, completed=done, total=total,
+                       description=f"{result['protocol']} / {result['detector']} / seed {result['seed']}: "
+                                   f"{result['status']}")
+
+        summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address,
+                             progress=report)
+    console.print(f"{summary.total} cells: {summary.skipped} already finished, ran "
+                  f"{sum(summary.counts.values())} ({', '.join(f'{n} {s}' for s, n in sorted(summary.counts.items()))})"
+                  f" in {summary.wall_s:.1f} s -> {out}")
+
+
+@app.command("report")
+def report_command(
+    run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
+    out: Annotated[Optional[Path], typer.Option(help="Report folder (default RUN_DIR/report).")] = None,
+    correlation: Annotated[bool, typer.Option(help="Also the metric-correlation heatmap per store "
+                                                   "(reads the stores).")] = True,
+) -> None:
+    """Tables (CSV) and figures (PNG) of a run: BA curves, AUC, alpha, sensitivity, ablations, latency, modes."""
+    from harness.report import RunDirectoryError, write_report
+
+    try:
+        report = write_report(run_dir, out, correlation=correlation, progress=_progress)
+    except RunDirectoryError as error:
+        console.print(f"[red]{error}[/red]")
+        raise typer.Exit(2) from None
+    folder = out or run_dir / "report"
+    console.print(f"{len(report.files['csv'])} tables and {len(report.files['png'])} figures -> {folder}")
+
+
+@app.command("publish")
+def publish_command(
+    run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
+    out: Annotated[Path, typer.Option(help="Leaderboard folder, e.g. leaderboards/NAME.")],
+    name: Annotated[Optional[str], typer.Option(help="Title of the leaderboard (default: the folder name).")] = None,
+) -> None:
+    """Publish a run as a leaderboard: Markdown, CSV, JSON and a static HTML site (no network assets)."""
+    from harness.leaderboard import publish
+    from harness.report import RunDirectoryError
+
+    try:
+        published = publish(run_dir, out, name=name)
+    except RunDirectoryError as error:
+        console.print(f"[red]{error}[/red]")
+        raise typer.Exit(2) from None
+    console.print(f"leaderboard -> {out}/README.md, {len(published.pages)} HTML pages ({out}/index.html)")
+
+
+@app.command("dashboard")
+def dashboard_command(
+    run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
+    episode: Annotated[Optional[str], typer.Option(help="Episode id (a test episode of the chosen cell).")] = None,
+    detector: Annotated[Optional[str], typer.Option(help="Detector label (default: one with signals).")] = None,
+    protocol: Annotated[Optional[str], typer.Option(help="Protocol name.")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Split seed.")] = None,
+    alpha: Annotated[Optional[float], typer.Option(help="Which calibrated alpha's threshold to draw.")] = None,
+    gallery: Annotated[int, typer.Option(help="Also a gallery of this many test rollouts (0: none).")] = 0,
+    out: Annotated[Optional[Path], typer.Option(help="Folder (default RUN_DIR/dashboard).")] = None,
+) -> None:
+    """Signals, fused P(failure) against theta(t), the alarm and the diagnosed and injected modes of a rollout."""
+    from harness.report import RunDirectoryError
+    from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
+
+    folder = out or run_dir / "dashboard"
+    try:
+        view = episode_view(run_dir, episode, detector=detector, protocol=protocol, seed=seed, alpha=alpha)
+        png, page = write_dashboard(view, folder)
+        console.print(f"{view.episode_id}: {png} and {page}")
+        if gallery:
+            png, page = write_gallery(run_dir, folder, count=gallery, detector=detector, protocol=protocol,
+                                      seed=seed, alpha=alpha)
+            console.print(f"gallery of {gallery}: {png} and {page}")
+    except (RunDirectoryError, DashboardError) as error:
+        console.print(f"[red]{error}[/red]")
+        raise typer.Exit(2) from None
 
 
 @app.command()
@@ -179,6 +369,6 @@ def run() -> None:
 
     try:
         app()
-    except (FailbenchError, FailbenchDataError, FileExistsError) as error:
+    except (FailbenchError, FailbenchDataError, FileExistsError, FileNotFoundError) as error:
         console.print(f"[red]error:[/red] {error}")
         raise SystemExit(2) from None

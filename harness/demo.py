@@ -31,7 +31,7 @@ from harness.data.lerobot_format import export_lerobot, import_lerobot
 from harness.data.summary import SourceSummary, summarize
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.eval import evaluate
-from harness.info import METRICS, TRIPLET, MetricScaler, make_projection, metric_correlation, rolloutset_metrics
+from harness.info import METRICS, TRIPLET, metric_correlation, per_policy_normalised_metrics
 from harness.plots import plot_balanced_accuracy, plot_metric_correlation, plot_signal_traces
 
 _Item = TypeVar("_Item")
@@ -102,19 +102,13 @@ def evaluate_in_domain(rollouts: RolloutSet, *, seed: int = 0, alpha: float = 0.
 
 def plot_signals(rollouts: RolloutSet, folder: Path, *, seed: int = 0, progress: Progress = _quiet) -> list[Path]:
     """Per policy: fit a VAE projection, compute all eight metrics, z-score them; then plot."""
-    signals, labels = [], []
-    policies = sorted({info.policy for info in rollouts.infos})
-    for policy in progress(policies, "Tri-Info signals per policy"):
-        source = rollouts.filter(policy=policy).load()
-        projection = make_projection("vae", epochs=10).fit(source, seed=seed)
-        values = rolloutset_metrics(source, projection=projection)
-        scaler = MetricScaler().fit(values)
-        signals.extend(scaler.transform(v) for v in values)
-        labels.extend(source.labels())
+    signals, labels = per_policy_normalised_metrics(
+        rollouts, projection="vae", epochs=10, seed=seed,
+        progress=lambda policies: progress(policies, "Tri-Info signals per policy"))
     triplet = [METRICS.index(m) for m in TRIPLET]
     return [
         plot_metric_correlation(metric_correlation(signals), METRICS, folder / "metric_correlation.png"),
-        plot_signal_traces([s[:, triplet] for s in signals], np.array(labels), TRIPLET,
+        plot_signal_traces([s[:, triplet] for s in signals], labels, TRIPLET,
                            folder / "triplet_by_outcome.png"),
     ]
 

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -24,7 +25,7 @@ def _pyplot():
 def plot_metric_correlation(matrix: np.ndarray, metrics: Sequence[str], path: str | os.PathLike[str],
                             title: str = "Pooled Pearson correlation of the metrics") -> Path:
     """A heatmap of a metric correlation matrix, annotated with the coefficients."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, axes = plt.subplots(figsize=(1.0 + 0.75 * len(metrics), 0.6 + 0.7 * len(metrics)))
     image = axes.imshow(matrix, vmin=-1, vmax=1, cmap="RdBu_r")
     axes.set_xticks(range(len(metrics)), metrics, rotation=45, ha="right")
@@ -36,7 +37,7 @@ def plot_metric_correlation(matrix: np.ndarray, metrics: Sequence[str], path: st
     figure.colorbar(image, ax=axes, shrink=0.8)
     axes.set_title(title, fontsize=10)
     figure.tight_layout()
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def plot_signal_traces(signals: Sequence[np.ndarray], labels: np.ndarray, metrics: Sequence[str],
@@ -45,7 +46,7 @@ def plot_signal_traces(signals: Sequence[np.ndarray], labels: np.ndarray, metric
 
     ``signals`` holds one (T, m) array per rollout; ``labels`` are failure labels (1 = failed).
     """
-    plt = _pyplot()
+    plt = pyplot()
     progress = np.linspace(0, 1, grid)
     resampled = np.stack([np.stack([np.interp(progress, np.linspace(0, 1, len(s)), s[:, q])
                                     for q in range(s.shape[1])], axis=1) for s in signals])
@@ -63,12 +64,12 @@ def plot_signal_traces(signals: Sequence[np.ndarray], labels: np.ndarray, metric
     axes[0][0].set_ylabel("z-score")
     axes[0][0].legend(fontsize=8)
     figure.tight_layout()
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def plot_balanced_accuracy(evaluations: Sequence[dict], path: str | os.PathLike[str]) -> Path:
     """Balanced accuracy versus progress, one line per evaluation (``label``/``policy`` and ``ba_vs_progress``)."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, axis = plt.subplots(figsize=(5, 3.4))
     for row in evaluations:
         curve = row["ba_vs_progress"]
@@ -80,14 +81,15 @@ def plot_balanced_accuracy(evaluations: Sequence[dict], path: str | os.PathLike[
     axis.set_ylim(0.3, 1.02)
     axis.legend(fontsize=8)
     figure.tight_layout()
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
-def _save(figure, path: str | os.PathLike[str]) -> Path:
+def save_figure(figure, path: str | os.PathLike[str]) -> Path:
+    """Write ``figure`` as a PNG atomically (parents created) and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     figure.savefig(tmp, dpi=110)
     os.replace(tmp, path)
-    _pyplot().close(figure)
+    pyplot().close(figure)
     return path

@@ -17,28 +17,37 @@ mesa_major() {
     dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null | sed -E 's/^([0-9]+:)?([0-9]+).*/\2/' || true
 }
 
-ensure_apt_packages() {
+mesa_ok() {
     local major
     major=$(mesa_major)
-    if [[ -n "$major" && "$major" -ge $MESA_MIN_MAJOR ]] && dpkg-query -W libvulkan1 >/dev/null 2>&1; then
+    [[ -n "$major" && "$major" -ge $MESA_MIN_MAJOR ]] && dpkg-query -W libvulkan1 >/dev/null 2>&1
+}
+
+ensure_apt_packages() {
+    if mesa_ok && command -v chromium >/dev/null; then
         return
     fi
     if [[ $(id -u) -ne 0 ]]; then
-        echo "[setup] error: Mesa >= $MESA_MIN_MAJOR lavapipe (mesa-vulkan-drivers from bookworm-backports) is missing and this user cannot run apt-get; install it as root." >&2
+        echo "[setup] error: needs Mesa >= $MESA_MIN_MAJOR lavapipe (mesa-vulkan-drivers from bookworm-backports) and Debian's chromium (headless checks of the published HTML); this user cannot run apt-get, so install them as root." >&2
         exit 1
     fi
-    log "installing Mesa lavapipe (Vulkan on the CPU, needed by SAPIEN) from bookworm-backports"
     local source=/etc/apt/sources.list.d/debian.sources
     if [[ -f $source ]] && ! grep -q 'bookworm-backports' "$source"; then
         # Add the suite to the machine's existing Debian source rather than naming a mirror here.
         sed -i -E '0,/^Suites:.*bookworm-updates/s//& bookworm-backports/' "$source"
     fi
     DEBIAN_FRONTEND=noninteractive apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1 >/dev/null
-    major=$(mesa_major)
-    if [[ -z "$major" || "$major" -lt $MESA_MIN_MAJOR ]]; then
-        echo "[setup] error: mesa-vulkan-drivers is at major version '${major:-none}', need >= $MESA_MIN_MAJOR" >&2
-        exit 1
+    if ! mesa_ok; then
+        log "installing Mesa lavapipe (Vulkan on the CPU, needed by SAPIEN) from bookworm-backports"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1 >/dev/null
+        if ! mesa_ok; then
+            echo "[setup] error: mesa-vulkan-drivers is at major version '$(mesa_major)', need >= $MESA_MIN_MAJOR" >&2
+            exit 1
+        fi
+    fi
+    if ! command -v chromium >/dev/null; then
+        log "installing chromium (headless checks of published leaderboards)"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
     fi
 }
 

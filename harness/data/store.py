@@ -47,6 +47,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from harness.atomic import atomic_write_text
 from harness.data.errors import RolloutValidationError, StoreError
 from harness.data.rollout import STEP_FIELDS, EpisodeInfo, Rollout
 from harness.data.rolloutset import RolloutSet
@@ -79,7 +80,7 @@ class RolloutStore:
                 raise StoreError(f"{self.path}: not a failbench rollout store (no {MANIFEST_NAME}); "
                                  "create one with RolloutStore(path, create=True)")
             self._episode_dir.mkdir(parents=True, exist_ok=True)
-            _atomic_write_text(manifest, json.dumps({"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION}))
+            atomic_write_text(manifest, json.dumps({"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION}))
         self._check_manifest(manifest)
         self._episode_dir.mkdir(exist_ok=True)
         self._info_cache: dict[Path, tuple[int, int, EpisodeInfo]] = {}
@@ -261,12 +262,6 @@ def _read_rollout(path: Path) -> Rollout:
         return Rollout(**header, **arrays)
     except RolloutValidationError as error:
         raise error.with_source(str(path)) from None
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _fsync_dir(path: Path) -> None:

@@ -31,6 +31,11 @@ MODES = ("freeze", "drift", "phantom_grasp", "unknown")
 _NEEDED = ("h_a", "i_a_a1", "i_ss1_a")
 
 
+def can_diagnose(signals: Sequence[str]) -> bool:
+    """Whether the mode rules can name a mode from these signals (they read H(A), I(A;A') and I(S,S';A))."""
+    return set(_NEEDED) <= set(signals)
+
+
 @dataclass(frozen=True)
 class Diagnosis:
     mode: str

@@ -15,11 +15,10 @@ from __future__ import annotations
 import importlib
 import json
 import os
-import shutil
-import uuid
 from pathlib import Path
 from typing import Any
 
+from harness.atomic import atomic_directory
 from harness.contracts import Detector
 
 FORMAT = "failbench.detector"
@@ -36,19 +35,12 @@ def save_detector(detector: Detector, directory: str | os.PathLike[str]) -> Path
         raise TypeError(f"{type(detector).__name__} does not support saving (it has no _get_state method)")
     detector._check_fitted()
     directory = Path(directory)
-    staging = directory.with_name(f".{directory.name}.{uuid.uuid4().hex}.partial")
-    staging.mkdir(parents=True)
-    try:
+    with atomic_directory(directory) as staging:
         manifest = {"format": FORMAT, "version": VERSION,
                     "class": f"{type(detector).__module__}:{type(detector).__qualname__}",
                     "params": _jsonable(detector.get_params())}
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=1))
         torch.save(detector._get_state(), staging / STATE)
-        if directory.exists():
-            shutil.rmtree(directory)
-        os.replace(staging, directory)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return directory
 
 

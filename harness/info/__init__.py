@@ -16,6 +16,7 @@ _EXPORTS = {
     "entropy_kl": "estimators", "mi_ksg": "estimators",
     "METRICS": "metrics", "SPECS": "metrics", "TRIPLET": "metrics", "MetricSpec": "metrics",
     "MetricScaler": "normalize", "metric_correlation": "normalize",
+    "per_policy_normalised_metrics": "normalize",
     "IdentityProjection": "projection", "PCAProjection": "projection", "Projection": "projection",
     "VAEProjection": "projection", "make_projection": "projection",
     "SignalCache": "signals", "rolloutset_metrics": "signals",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Self
 
 import numpy as np
@@ -64,3 +64,27 @@ def metric_correlation(rollouts: RolloutSet | Sequence[np.ndarray], **signal_par
     if len(pooled) < 2:
         raise ValueError("metric_correlation needs at least two valid steps")
     return np.corrcoef(pooled, rowvar=False)
+
+
+def per_policy_normalised_metrics(rollouts: RolloutSet, *, projection: str = "vae", seed: int = 0,
+                                  progress: Callable[[Iterable[str]], Iterable[str]] = iter,
+                                  **projection_params: Any) -> tuple[list[np.ndarray], np.ndarray]:
+    """All eight metrics, z-scored per policy, and the failure labels, grouped by policy (sorted).
+
+    Each policy gets its own projection (``projection`` with ``projection_params``) and scaler, fitted on
+    its own rollouts: the label-free view used for the correlation heatmap and the signal traces.
+    ``progress`` wraps the iteration over policies (a progress bar).
+    """
+    from harness.info.projection import make_projection
+    from harness.info.signals import rolloutset_metrics
+
+    signals: list[np.ndarray] = []
+    labels: list[int] = []
+    for policy in progress(sorted({info.policy for info in rollouts.infos})):
+        source = rollouts.filter(policy=policy).load()
+        fitted = make_projection(projection, **projection_params).fit(source, seed=seed)
+        values = rolloutset_metrics(source, projection=fitted, metrics=METRICS)
+        scaler = MetricScaler().fit(values)
+        signals.extend(scaler.transform(v) for v in values)
+        labels.extend(source.labels())
+    return signals, np.asarray(labels)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import uuid
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -30,15 +31,22 @@ class SignalCache:
 
     def __init__(self, folder: str | os.PathLike[str] | None) -> None:
         self.folder = None if folder is None else Path(folder)
+        self.hits = 0
+        self.misses = 0
+        self._lock = threading.Lock()
 
     def path(self, key: str) -> Path | None:
         return None if self.folder is None else self.folder / key[:2] / f"{key}.npy"
 
     def get(self, key: str) -> np.ndarray | None:
         path = self.path(key)
-        if path is None or not path.exists():
-            return None
-        return np.load(path)
+        found = path is not None and path.exists()
+        with self._lock:
+            if found:
+                self.hits += 1
+            else:
+                self.misses += 1
+        return np.load(path) if found else None
 
     def put(self, key: str, values: np.ndarray) -> None:
         path = self.path(key)
@@ -51,11 +59,18 @@ class SignalCache:
         os.replace(tmp, path)
 
 
+_DEFAULT_CACHES: dict[Path, SignalCache] = {}
+
+
 def default_cache() -> SignalCache:
-    """The cache under failbench's cache folder (``FAILBENCH_CACHE`` or ``.cache`` of the checkout)."""
+    """The cache under failbench's cache folder (``FAILBENCH_CACHE`` or ``.cache`` of the checkout).
+
+    One instance per folder and process, so its ``hits`` and ``misses`` count every lookup there.
+    """
     from harness.settings import cache_dir
 
-    return SignalCache(cache_dir() / "signals")
+    folder = cache_dir() / "signals"
+    return _DEFAULT_CACHES.setdefault(folder, SignalCache(folder))
 
 
 def signal_key(states: np.ndarray, actions: np.ndarray, window: int, k: int, metrics: Sequence[str]) -> str:

@@ -1,0 +1,136 @@
+"""What a leaderboard shows: the report's tables laid out for reading, shared by the Markdown and HTML pages."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import pandas as pd
+
+from harness.report import Report, slug
+from harness.report.tables import mean_std_pivot
+
+
+@dataclass(frozen=True)
+class Section:
+    """A titled table (and the note under it) of a page; a detector-indexed table shows its index as a column."""
+
+    title: str
+    table: pd.DataFrame
+    note: str = ""
+
+    def rows(self) -> pd.DataFrame:
+        """The table with a named index turned into its first column, numbers at three decimals."""
+        table = self.table.reset_index() if self.table.index.name else self.table
+        return table.round(3)
+
+    def markdown(self) -> str:
+        return self.rows().to_markdown(index=False)
+
+    def html(self) -> str:
+        return self.rows().to_html(classes="board", border=0, na_rep="–", escape=True, index=False)
+
+
+@dataclass(frozen=True)
+class Views:
+    header: dict[str, Any]
+    report: Report
+    detectors: list[str]
+    protocols: list[str]
+
+    # -- the leaderboard tables ------------------------------------------------------------------
+    def auc(self, detector: str | None = None, protocol: str | None = None) -> pd.DataFrame:
+        table = self.report.tables["auc"]
+        wide = mean_std_pivot(table, "detector", "protocol_label", "auc")
+        order = table.groupby("detector")["auc_mean"].mean().sort_values(ascending=False).index
+        wide = wide.reindex([d for d in order if d in wide.index])
+        wide.columns.name, wide.index.name = None, "detector"
+        return _select(wide, detector, protocol)
+
+    def balanced_accuracy(self, rule: str, detector: str | None = None,
+                          protocol: str | None = None) -> list[Section]:
+        alpha = self.report.tables["alpha"]
+        sections = []
+        for value in sorted(alpha.loc[alpha["rule"] == rule, "alpha"].unique()):
+            rows = alpha[(alpha["rule"] == rule) & (alpha["alpha"] == value)]
+            wide = rows.pivot_table(index="detector", columns="protocol_label", values="balanced_accuracy")
+            wide.columns.name, wide.index.name = None, "detector"
+            rule_name = "functional CP" if rule == "fcp" else "native rule"
+            title = f"First-alarm balanced accuracy, {rule_name}, α = {value:g}"
+            sections.append(Section(title, _select(wide, detector, protocol)))
+        return sections
+
+    def not_applicable(self, detector: str | None = None, protocol: str | None = None) -> pd.DataFrame:
+        status = self.report.tables["status"]
+        rows = status[status["status"] != "ok"]
+        if detector is not None:
+            rows = rows[rows["detector"] == detector]
+        if protocol is not None:
+            rows = rows[rows["protocol"] == protocol]
+        return rows.drop_duplicates(["protocol", "detector", "status", "reason"]).reset_index(drop=True)
+
+    def modes(self) -> pd.DataFrame:
+        accuracy, lead = self.report.tables["attribution_accuracy"], self.report.tables["lead_time"]
+        return lead.merge(accuracy.rename(columns={"n": "n_attributed"}), on="detector", how="left")
+
+    def sections(self, detector: str | None = None, protocol: str | None = None) -> list[Section]:
+        """Every table of a page: the whole leaderboard, or one detector's or one protocol's share of it."""
+        sections = [Section("AUC (mean ± std over seeds)", self.auc(detector, protocol),
+                            "Max-pooled score AUC on the test rollouts; higher is better.")]
+        sections += self.balanced_accuracy("fcp", detector, protocol)
+        sections += self.balanced_accuracy("native", detector, protocol)
+        missing = self.not_applicable(detector, protocol)
+        if not missing.empty:
+            sections.append(Section("Cells not scored", missing, "n/a: the detector does not apply to the data "
+                                    "(the reason says why); error: a failure, retried by the next run."))
+        if protocol is None:
+            modes = self.modes()
+            if detector is not None:
+                modes = modes[modes["detector"] == detector]
+            if not modes.empty:
+                sections.append(Section("Injected failures: detection delay and mode attribution", modes,
+                                        "delay = first-alarm step − injected onset (steps; negative: before the "
+                                        "onset); accuracy over freeze / drift / phantom_grasp injections."))
+            latency = self.report.tables["latency"]
+            sections.append(Section("Batch scoring cost per step (µs, median over cells)", latency))
+        return sections
+
+    # -- figures --------------------------------------------------------------------------------------
+    def figures(self, detector: str | None = None, protocol: str | None = None) -> list[str]:
+        """Report PNG names (relative to the report folder) relevant to a page."""
+        names = self.report.files["png"]
+        if protocol is not None:
+            return [n for n in names if n == f"ba_{slug(protocol)}.png"]
+        if detector is not None:
+            return [n for n in names if n == f"confusion_{slug(detector)}.png"]
+        return list(names)
+
+    # -- Markdown ---------------------------------------------------------------------------------------
+    def markdown(self) -> str:
+        h = self.header
+        lines = [f"# Leaderboard: {h['name']}", "",
+                 f"failbench {h['version']} · matrix `{h['matrix']}` · config hash `{h['config_hash']}` · "
+                 f"published {h['date']}", "",
+                 "Stores: " + ", ".join(f"`{name}` ({fingerprint})" for name, fingerprint in h["stores"].items()),
+                 ""]
+        for section in self.sections():
+            lines += [f"## {section.title}", "", section.markdown(), ""]
+            if section.note:
+                lines += [section.note, ""]
+        lines += ["## Figures", ""] + [f"![{name}](report/{name})" for name in self.figures()] + [""]
+        return "\n".join(lines)
+
+
+def _select(wide: pd.DataFrame, detector: str | None, protocol: str | None) -> pd.DataFrame:
+    if detector is not None:
+        wide = wide.loc[[d for d in wide.index if d == detector]]
+    if protocol is not None:
+        wide = wide[[c for c in wide.columns if c == protocol]]
+    return wide
+
+
+def build_views(report: Report, header: dict[str, Any]) -> Views:
+    status = report.tables["status"]
+    auc = report.tables["auc"]
+    protocols = sorted(set(auc["protocol_label"]))
+    return Views(header, report, sorted(set(status["detector"])), protocols)

@@ -1,0 +1,182 @@
+"""Running one cell: split, fit, score, calibrate, evaluate; the same steps for every detector.
+
+A cell's outcome is ``ok`` (metrics computed), ``n/a`` (the detector does not
+apply: a missing field, too few samples, other embedding dimensions; the
+reason is kept) or ``error`` (anything else; the traceback is kept and the
+cell is retried on the next run). Scores are cut to each task's shortest
+length before evaluation, so that episode length cannot leak the label.
+
+``signal_cache`` counts the cell's lookups in the windowed-signal cache
+(:func:`harness.info.signals.default_cache`): a rerun on the same episodes
+with the same projection, window, k and metrics computes no signal again.
+
+Out-of-distribution protocols get the OOD detector settings for parameters
+the matrix leaves unset: ``hidden_size=32`` and ``unseen_policy="fit"``
+(projections of an unseen policy fitted on its own rollouts, label-free).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from harness.contracts import NativelyCalibrated
+from harness.data import NotApplicableError, RolloutSet
+from harness.detect.conformal import FunctionalCP, progress_of
+from harness.detect.diagnosis import can_diagnose
+from harness.eval import (
+    alarm_stats,
+    balanced_accuracy_vs_progress,
+    evaluate,
+    task_min_lengths,
+)
+from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
+from harness.info.signals import default_cache
+from harness.protocols.matrix import Cell
+
+OOD_SETTINGS = {"hidden_size": 32, "unseen_policy": "fit"}
+FINISHED = ("ok", "n/a")
+
+
+@dataclass
+class CellOutcome:
+    """What a cell produced: the JSON-able result and, when it ran, one row per test rollout.
+
+    ``columns`` holds, per test rollout: ``episode_id``, ``label``, ``scores`` (the
+    per-step score curve), ``length`` and ``scored_length`` (the steps the
+    metrics read, after the cut to the task's shortest episode), the injected
+    ``failure_mode`` and ``failure_onset`` (or None), the harness's first
+    ``alarm_step`` at the first α (or None), for detectors that diagnose the
+    ``diagnosed_mode``, and for GRU-pipeline detectors the normalised
+    ``signals`` (T, m) that fed the GRUs.
+    """
+
+    result: dict[str, Any]
+    columns: dict[str, list[Any]] = field(default_factory=dict)
+
+
+def detector_params(cell: Cell) -> dict[str, Any]:
+    """The cell's detector parameters, with the OOD settings filled in where the detector takes them."""
+    from harness import make_detector
+
+    params = dict(cell.params)
+    if cell.protocol.protocol().ood:
+        accepted = make_detector(cell.detector_id).get_params()
+        params = {**{k: v for k, v in OOD_SETTINGS.items() if k in accepted}, **params}
+    return params
+
+
+def versions() -> dict[str, str]:
+    """Versions of the packages a result depends on."""
+    import importlib.metadata as metadata
+
+    import harness
+
+    out = {"failbench": harness.__version__, "python": platform.python_version()}
+    for package in ("numpy", "torch", "scikit-learn", "numba"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            continue
+    return out
+
+
+def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
+    """Run ``cell`` on the stored ``rollouts`` (the protocol's store); never raises for a detector's failure."""
+    from harness import make_detector
+
+    protocol = cell.protocol.protocol()
+    params = detector_params(cell)
+    result: dict[str, Any] = {
+        "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
+        "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
+        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(),
+    }
+    cache = default_cache()
+    lookups = (cache.hits, cache.misses)
+    try:
+        split = protocol.split(rollouts, cell.seed)
+        result["sizes"] = {name: len(part) for name, part in
+                           (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
+        started = time.perf_counter()
+        detector = make_detector(cell.detector_id, **params)
+        result["resolved_params"] = detector.get_params()
+        detector.fit(split.train, seed=cell.seed)
+        fitted = time.perf_counter()
+        calibration = split.calibration.successes()
+        calibration_scores, test_scores = detector.score(calibration), detector.score(split.test)
+        scored = time.perf_counter()
+        result["timings"] = {"fit_s": fitted - started, "score_s": scored - fitted,
+                             "score_per_step_us": (scored - fitted) * 1e6 / max(
+                                 1, int(calibration.lengths().sum() + split.test.lengths().sum()))}
+        everything = RolloutSet.concat(split.train, split.calibration, split.test)
+        shortest = task_min_lengths(everything.lengths(), [info.task for info in everything.infos])
+        cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(calibration), shortest)
+        cut_test = truncate_to_task_min_length(test_scores, _tasks(split.test), shortest)
+        labels = split.test.labels()
+        thresholds = {alpha: FunctionalCP(alpha).fit(cut_calibration) for alpha in cell.alphas}
+        result["metrics"] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
+                             for alpha, cp in thresholds.items()}
+        if isinstance(detector, NativelyCalibrated):
+            result["native"] = _native_metrics(detector, split.calibration, split.test, cell.alphas, shortest)
+        result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
+        result["status"] = "ok"
+        result["thresholds"] = {str(alpha): cp.to_state() for alpha, cp in thresholds.items()}
+        first = thresholds[cell.alphas[0]]
+        columns = {"episode_id": split.test.episode_ids, "label": labels.tolist(), "scores": test_scores,
+                   "length": split.test.lengths().tolist(), "scored_length": [len(curve) for curve in cut_test],
+                   "failure_mode": [info.failure_mode for info in split.test.infos],
+                   "failure_onset": [info.failure_onset for info in split.test.infos],
+                   "alarm_step": [first.alarm_step(curve) for curve in cut_test],
+                   "diagnosed_mode": _diagnoses(detector, split.calibration, split.test, cell.alphas[0]),
+                   "signals": _signals(detector, split.test)}
+        if hasattr(detector, "signal_names"):
+            result["signal_names"] = list(detector.signal_names)
+        return CellOutcome(result, columns)
+    except NotApplicableError as error:
+        result.update(status="n/a", reason=str(error))
+    except Exception as error:  # recorded, retried on the next run
+        result.update(status="error", reason=f"{type(error).__name__}: {error}", traceback=traceback.format_exc())
+    return CellOutcome(result)
+
+
+def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: float) -> list[str | None]:
+    """Each test rollout's diagnosed mode, for detectors whose signals the mode rules read; else None each."""
+    if not (hasattr(detector, "diagnose") and can_diagnose(getattr(detector, "signal_names", ()))):
+        return [None] * len(test)
+    detector.calibrate(calibration, alpha=alpha)
+    return [diagnosis.mode for diagnosis in detector.diagnose(test)]
+
+
+def _signals(detector: Any, test: RolloutSet) -> list[np.ndarray | None]:
+    """Each test rollout's normalised signals (T, m) for detectors of the GRU pipeline (the dashboard's panels)."""
+    if not hasattr(detector, "normalised_signals"):
+        return [None] * len(test)
+    return list(detector.normalised_signals(test))
+
+
+def _tasks(rollouts: RolloutSet) -> list[str]:
+    return [info.task for info in rollouts.infos]
+
+
+def _native_metrics(detector: NativelyCalibrated, calibration: RolloutSet, test: RolloutSet,
+                    alphas: Sequence[float], shortest: dict[str, int]) -> dict[str, Any]:
+    """BA versus progress and first-alarm statistics under the detector's own rule, per α."""
+    labels = test.labels()
+    out = {}
+    for alpha in alphas:
+        detector.calibrate_native(calibration, alpha=alpha)
+        progress = np.full(len(test), np.nan)
+        for index, (step, info) in enumerate(zip(detector.native_alarm_steps(test), test.infos)):
+            length = shortest[info.task]
+            if step is not None and step < length:
+                progress[index] = progress_of(length)[step]
+        out[str(alpha)] = {"ba_vs_progress": dict(zip(map(str, PROGRESS_POINTS), balanced_accuracy_vs_progress(
+            progress, labels, PROGRESS_POINTS).tolist())), **alarm_stats(progress, labels).as_dict()}
+    return out

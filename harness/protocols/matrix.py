@@ -1,0 +1,208 @@
+"""The protocol matrix: a TOML file naming stores, protocols, detectors (with parameter sweeps), seeds and α.
+
+```toml
+name = "small"
+seeds = [0, 1, 2]
+alphas = [0.05, 0.1, 0.2]
+
+[stores]
+main = "stores/bench"                 # relative to this file
+
+[[protocols]]
+name = "id-act"
+kind = "in-domain"                    # in-domain | cross-model | sim-to-real | cross-task
+store = "main"
+source = { policy = "lerobot-act" }
+
+[[protocols]]
+name = "act-to-diffusion"
+kind = "cross-model"
+store = "main"
+source = { policy = "lerobot-act" }
+target = { policy = "lerobot-diffusion" }
+
+[[detectors]]
+id = "tri-info"
+params = { projection = "pca" }
+sweep = { window = [20, 30], k = [3, 5] }   # one cell per combination
+```
+
+:func:`load_matrix` validates it (unknown keys, unknown detector ids,
+undefined stores, duplicate names, α outside (0, 1) are errors naming the
+place), and :func:`expand` lists its cells: protocol × detector × sweep
+combination × seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from harness.protocols.splits import KINDS, Protocol
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ProtocolConfig(_Strict):
+    name: str
+    kind: str
+    store: str
+    source: dict[str, Any] = Field(default_factory=dict)
+    target: dict[str, Any] = Field(default_factory=dict)
+    fractions: tuple[float, ...] = ()
+
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, kind: str) -> str:
+        if kind not in KINDS:
+            raise ValueError(f"unknown protocol kind {kind!r}; choose from {list(KINDS)}")
+        return kind
+
+    def protocol(self) -> Protocol:
+        return Protocol(self.name, self.kind, dict(self.source), dict(self.target), tuple(self.fractions))
+
+
+class DetectorConfig(_Strict):
+    id: str
+    label: str | None = None
+    params: dict[str, Any] = Field(default_factory=dict)
+    sweep: dict[str, list[Any]] = Field(default_factory=dict)
+
+    @field_validator("id")
+    @classmethod
+    def _registered(cls, detector_id: str) -> str:
+        from harness import registered
+
+        known = registered("detectors")
+        if detector_id not in known:
+            raise ValueError(f"unknown detector {detector_id!r}; registered: {', '.join(known)}")
+        return detector_id
+
+    @model_validator(mode="after")
+    def _sweep_is_separate(self) -> DetectorConfig:
+        both = sorted(set(self.params) & set(self.sweep))
+        if both:
+            raise ValueError(f"detector {self.id!r}: {both} are both fixed in params and swept")
+        empty = [name for name, values in self.sweep.items() if not values]
+        if empty:
+            raise ValueError(f"detector {self.id!r}: sweep of {empty} has no values")
+        return self
+
+    def variants(self) -> list[tuple[str, dict[str, Any]]]:
+        """(label, parameters) of each sweep combination."""
+        names = sorted(self.sweep)
+        out = []
+        for values in itertools.product(*(self.sweep[name] for name in names)):
+            swept = dict(zip(names, values))
+            base = self.label or self.id
+            label = base + ("[" + ",".join(f"{k}={v}" for k, v in swept.items()) + "]" if swept else "")
+            out.append((label, {**self.params, **swept}))
+        return out
+
+
+class Matrix(_Strict):
+    """A validated protocol matrix; ``root`` is the folder store paths are relative to."""
+
+    name: str
+    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2], min_length=1)
+    alphas: list[float] = Field(default_factory=lambda: [0.05, 0.1, 0.2], min_length=1)
+    stores: dict[str, str]
+    protocols: list[ProtocolConfig] = Field(min_length=1)
+    detectors: list[DetectorConfig] = Field(min_length=1)
+    root: Path = Path(".")
+
+    @field_validator("alphas")
+    @classmethod
+    def _alphas_in_range(cls, alphas: list[float]) -> list[float]:
+        bad = [a for a in alphas if not 0 < a < 1]
+        if bad:
+            raise ValueError(f"alphas must lie in (0, 1), got {bad}")
+        return alphas
+
+    @model_validator(mode="after")
+    def _references(self) -> Matrix:
+        for protocol in self.protocols:
+            if protocol.store not in self.stores:
+                raise ValueError(f"protocol {protocol.name!r} uses store {protocol.store!r}, which [stores] does not "
+                                 f"define (defined: {sorted(self.stores)})")
+            protocol.protocol()  # the protocol's own checks
+        names = [p.name for p in self.protocols]
+        labels = [label for d in self.detectors for label, _ in d.variants()]
+        for kind, values in (("protocol name", names), ("detector label", labels)):
+            duplicates = sorted({v for v in values if values.count(v) > 1})
+            if duplicates:
+                raise ValueError(f"duplicate {kind}s {duplicates}; give each a distinct name or label")
+        return self
+
+    def store_path(self, store: str) -> Path:
+        path = Path(self.stores[store])
+        return path if path.is_absolute() else self.root / path
+
+    def config_hash(self) -> str:
+        """A short hash of the matrix contents (without its location)."""
+        text = json.dumps(self.model_dump(mode="json", exclude={"root"}), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+class MatrixError(ValueError):
+    """A matrix file that cannot be read or does not validate; the message names the file and the place."""
+
+
+def load_matrix(path: str | Path) -> Matrix:
+    """Read and validate a matrix TOML file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise MatrixError(f"{path}: no such matrix file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise MatrixError(f"{path}: not valid TOML: {error}") from None
+    try:
+        return Matrix(**data, root=path.resolve().parent)
+    except ValidationError as error:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'matrix'}: {e['msg']}" for e in error.errors())
+        raise MatrixError(f"{path}: {problems}") from None
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work: a detector variant under a protocol at a seed."""
+
+    protocol: ProtocolConfig
+    detector_id: str
+    detector_label: str
+    params: dict[str, Any]
+    seed: int
+    alphas: tuple[float, ...]
+
+    def key(self, store_fingerprint: str) -> str:
+        """A content key: the same configuration on the same stored episodes gives the same key."""
+        text = json.dumps({"protocol": self.protocol.model_dump(mode="json"), "detector": self.detector_id,
+                           "params": self.params, "seed": self.seed, "alphas": list(self.alphas),
+                           "store": store_fingerprint}, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def expand(matrix: Matrix) -> list[Cell]:
+    """Every cell of the matrix, in a stable order."""
+    return [Cell(protocol, detector.id, label, params, seed, tuple(matrix.alphas))
+            for protocol in matrix.protocols
+            for detector in matrix.detectors
+            for label, params in detector.variants()
+            for seed in matrix.seeds]

@@ -1,0 +1,205 @@
+"""Running a protocol matrix into a run directory: resumable, in local worker processes or on Ray.
+
+Layout::
+
+    RUN_DIR/matrix.json                 the validated matrix, its hash, versions, store fingerprints
+    RUN_DIR/cells/<key>/result.json     status, metrics per α (and native rules), sizes, timings, versions
+    RUN_DIR/cells/<key>/scores.parquet  episode_id, label, per-step test scores
+    RUN_DIR/summary.json                counts by status and the wall time of the last run
+
+A cell's key hashes its configuration and the fingerprint of its store's
+episodes, so rerunning skips cells that finished (``ok`` or ``n/a``) and
+reruns cells that errored or whose episodes changed. Each cell directory is
+written atomically by the driver (workers return their outcome), so an
+interrupted run leaves whole cells only and a Ray worker on another machine
+needs read access to the stores but no write access to RUN_DIR.
+
+Executors: ``local`` runs cells in this process (``workers=1``) or in a pool
+of spawned processes; ``ray`` submits each cell as a Ray task to the cluster at
+``address`` (or the one already initialised, or a new local one), keeping at
+most ``workers`` in flight. Every cell runs with one torch thread, so a
+cell's numbers do not depend on where it ran.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from harness.atomic import atomic_directory, atomic_write_text
+from harness.data import RolloutStore
+from harness.protocols.cells import FINISHED, CellOutcome, run_cell, versions
+from harness.protocols.matrix import Cell, Matrix, expand
+
+EXECUTORS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class Task:
+    """A cell with where to find its episodes and where to write it: what a worker needs."""
+
+    cell: Cell
+    key: str
+    store: Path
+    out: Path
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    total: int
+    skipped: int
+    counts: dict[str, int]
+    wall_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"total": self.total, "skipped": self.skipped, "counts": self.counts, "wall_s": self.wall_s}
+
+
+def store_fingerprint(store: RolloutStore) -> str:
+    """A hash of the store's episode headers: it changes when episodes are added, removed or rewritten."""
+    text = json.dumps(sorted((info.to_json() for info in store.infos()), key=lambda i: i["episode_id"]),
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def cell_dir(out: Path, key: str) -> Path:
+    return out / "cells" / key
+
+
+def read_result(out: Path, key: str) -> dict[str, Any] | None:
+    path = cell_dir(out, key) / "result.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def execute_task(task: Task) -> CellOutcome:
+    """Run one cell on its store's episodes with one torch thread (in whichever process executes it)."""
+    with _one_torch_thread():
+        return run_cell(task.cell, RolloutStore(task.store).read(), task.key)
+
+
+@contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def write_cell(directory: Path, outcome: CellOutcome) -> None:
+    with atomic_directory(directory) as staging:
+        (staging / "result.json").write_text(json.dumps(outcome.result, indent=1, default=float))
+        if outcome.columns:
+            pq.write_table(_scores_table(outcome.columns), staging / "scores.parquet")
+
+
+_COLUMN_TYPES = {"episode_id": pa.string(), "label": pa.int8(), "scores": pa.list_(pa.float64()),
+                 "length": pa.int32(), "scored_length": pa.int32(), "failure_mode": pa.string(),
+                 "failure_onset": pa.int32(), "alarm_step": pa.int32(), "diagnosed_mode": pa.string(),
+                 "signals": pa.list_(pa.list_(pa.float32()))}
+
+
+def _scores_table(columns: dict[str, list[Any]]) -> pa.Table:
+    values = {**columns, "scores": [np.asarray(curve, dtype=np.float64).tolist() for curve in columns["scores"]],
+              "signals": [None if s is None else np.asarray(s, dtype=np.float32).tolist() for s in columns["signals"]]}
+    return pa.table({name: pa.array(values[name], kind) for name, kind in _COLUMN_TYPES.items()})
+
+
+def plan(matrix: Matrix, out: Path) -> tuple[list[Task], int]:
+    """The tasks still to run, and how many cells already finished."""
+    fingerprints = {name: store_fingerprint(RolloutStore(matrix.store_path(name))) for name in matrix.stores}
+    tasks, done = [], 0
+    for cell in expand(matrix):
+        key = cell.key(fingerprints[cell.protocol.store])
+        previous = read_result(out, key)
+        if previous is not None and previous["status"] in FINISHED:
+            done += 1
+            continue
+        tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out))
+    _write_json(out / "matrix.json", {"matrix": matrix.model_dump(mode="json"), "hash": matrix.config_hash(),
+                                      "stores": fingerprints, "versions": versions()})
+    return tasks, done
+
+
+def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "local", workers: int = 1,
+               address: str | None = None,
+               progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> RunSummary:
+    """Run every unfinished cell of ``matrix`` into ``out``; ``progress(done, total, result)`` after each cell.
+
+    ``address`` is the Ray cluster for ``executor="ray"`` (``"auto"``, ``"ray://host:10001"``; ``None``: the
+    cluster this process already joined, else a new local one).
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    if address is not None and executor != "ray":
+        raise ValueError(f"address is for the ray executor; the {executor} executor takes none")
+    out = Path(out)
+    (out / "cells").mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    tasks, done = plan(matrix, out)
+    counts: dict[str, int] = {}
+    outcomes = _ray_outcomes(tasks, workers, address) if executor == "ray" else _local_outcomes(tasks, workers)
+    for index, (task, outcome) in enumerate(outcomes, start=1):
+        write_cell(cell_dir(out, task.key), outcome)
+        status = outcome.result["status"]
+        counts[status] = counts.get(status, 0) + 1
+        if progress is not None:
+            progress(index, len(tasks), outcome.result)
+    summary = RunSummary(total=len(tasks) + done, skipped=done, counts=counts, wall_s=time.perf_counter() - started)
+    _write_json(out / "summary.json", summary.as_dict())
+    return summary
+
+
+def _local_outcomes(tasks: list[Task], workers: int) -> Iterable[tuple[Task, CellOutcome]]:
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            yield task, execute_task(task)
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(execute_task, task): task for task in tasks}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _ray_outcomes(tasks: list[Task], workers: int, address: str | None) -> Iterable[tuple[Task, CellOutcome]]:
+    """Cells as Ray tasks (one CPU each), at most ``workers`` in flight, yielded as they finish."""
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=1, max_retries=0)(execute_task)
+    queue, running = list(reversed(tasks)), {}
+    while queue or running:
+        while queue and len(running) < workers:
+            task = queue.pop()
+            running[remote.remote(task)] = task
+        finished, _ = ray.wait(list(running), num_returns=1)
+        task = running.pop(finished[0])
+        yield task, ray.get(finished[0])
+
+
+def _write_json(path: Path, data: Any) -> None:
+    atomic_write_text(path, json.dumps(data, indent=1, default=str))
+
+
+def load_results(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Every cell result in a run directory."""
+    return [json.loads(path.read_text()) for path in sorted(Path(out).glob("cells/*/result.json"))]

@@ -1,0 +1,94 @@
+"""Protocols: how a set of stored rollouts becomes train, calibration and test sets.
+
+* ``in-domain``: one source (filters such as policy, env, task); episodes
+  split into train / calibration / test, stratified by success and seeded.
+* ``cross-model``: train and calibrate on one policy's rollouts, test on another's.
+* ``sim-to-real``: train and calibrate on a source domain, test on a target
+  domain. A simulated target is labelled "sim-to-sim (cross-simulator)".
+* ``cross-task``: train and calibrate on some tasks, test on unseen ones.
+
+The last three are out-of-distribution (``ood``): the runner gives their
+detectors the OOD settings (GRU hidden 32; projections fitted on the target
+policy's own rollouts). Calibration sets keep their failures; the harness
+calibrates on their successes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from harness.data import RolloutSet
+
+KINDS = ("in-domain", "cross-model", "sim-to-real", "cross-task")
+
+
+@dataclass(frozen=True)
+class Split:
+    """The three sets of one protocol at one seed."""
+
+    train: RolloutSet
+    calibration: RolloutSet
+    test: RolloutSet
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A protocol: its kind, the episode filters of its source (train) and target (test) sides, and fractions.
+
+    ``source`` and ``target`` are :meth:`RolloutSet.filter` keywords
+    (``{"policy": "lerobot-act", "env": "maniskill:PickCube-v1"}``); a list
+    value means "any of". For ``in-domain`` the target is the source.
+    ``fractions`` splits the source: (train, calibration, test) in-domain,
+    (train, calibration) otherwise.
+    """
+
+    name: str
+    kind: str
+    source: dict[str, Any] = field(default_factory=dict)
+    target: dict[str, Any] = field(default_factory=dict)
+    fractions: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"protocol {self.name!r}: unknown kind {self.kind!r}; choose from {KINDS}")
+        if self.kind != "in-domain" and not self.target:
+            raise ValueError(f"protocol {self.name!r}: a {self.kind} protocol needs target filters")
+        if not self.fractions:
+            object.__setattr__(self, "fractions", (0.6, 0.2, 0.2) if self.kind == "in-domain" else (0.75, 0.25))
+        expected = 3 if self.kind == "in-domain" else 2
+        if len(self.fractions) != expected:
+            raise ValueError(f"protocol {self.name!r}: {self.kind} takes {expected} fractions, got {self.fractions}")
+
+    @property
+    def ood(self) -> bool:
+        """Whether the test side comes from another policy, domain or task than the training side."""
+        return self.kind != "in-domain"
+
+    def label(self, rollouts: RolloutSet) -> str:
+        """The name shown in tables; a sim-to-real protocol whose target is simulated says so."""
+        if self.kind == "sim-to-real":
+            target = rollouts.filter(**self.target)
+            if target.infos and all(info.domain.startswith("sim") for info in target.infos):
+                return f"{self.name} (sim-to-sim, cross-simulator)"
+        return self.name
+
+    def split(self, rollouts: RolloutSet, seed: int) -> Split:
+        """The train, calibration and test sets at ``seed``; errors name the protocol and the empty side."""
+        source = self._side(rollouts, self.source, "source")
+        if self.kind == "in-domain":
+            train, calibration, test = source.split(self.fractions, seed=seed)
+        else:
+            train, calibration = source.split(self.fractions, seed=seed)
+            test = self._side(rollouts, self.target, "target")
+            overlap = set(train.episode_ids) & set(test.episode_ids)
+            if overlap:
+                raise ValueError(f"protocol {self.name!r}: source and target share {len(overlap)} episodes "
+                                 f"(e.g. {sorted(overlap)[0]!r}); make the filters disjoint")
+        return Split(train, calibration, test)
+
+    def _side(self, rollouts: RolloutSet, filters: dict[str, Any], side: str) -> RolloutSet:
+        selected = rollouts.filter(**filters)
+        if len(selected) == 0:
+            raise ValueError(f"protocol {self.name!r}: no episode matches the {side} filters {filters}")
+        return selected

@@ -1,0 +1,69 @@
+"""The report's figures, drawn from its tables (matplotlib, Agg backend); each function returns the PNG path."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness.plots import pyplot, save_figure
+
+
+def plot_ba_curves(curves: pd.DataFrame, protocol: str, path: str | os.PathLike[str]) -> Path:
+    """BA versus progress for one protocol under the functional CP: one panel per α, one line per detector."""
+    plt = pyplot()
+    table = curves[(curves["protocol_label"] == protocol) & (curves["rule"] == "fcp")]
+    alphas = sorted(table["alpha"].unique())
+    figure, axes = plt.subplots(1, len(alphas), figsize=(4.2 * len(alphas), 3.4), squeeze=False, sharey=True)
+    for alpha, axis in zip(alphas, axes[0]):
+        for detector, line in table[table["alpha"] == alpha].groupby("detector"):
+            axis.plot(line["progress"], line["ba_mean"], marker="o", markersize=3, label=detector)
+            if line["ba_std"].notna().any():
+                axis.fill_between(line["progress"], line["ba_mean"] - line["ba_std"], line["ba_mean"] + line["ba_std"],
+                                  alpha=0.12)
+        axis.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
+        axis.set_title(f"α = {alpha:g}", fontsize=10)
+        axis.set_xlabel("progress (normalised time)")
+        axis.set_ylim(0.3, 1.02)
+    axes[0][0].set_ylabel("balanced accuracy")
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    figure.suptitle(protocol, fontsize=11)
+    figure.tight_layout()
+    return save_figure(figure, path)
+
+
+def plot_sensitivity(table: pd.DataFrame, parameter: str, path: str | os.PathLike[str]) -> Path:
+    """AUC against a swept parameter, one line per (detector, protocol)."""
+    plt = pyplot()
+    figure, axis = plt.subplots(figsize=(5, 3.4))
+    for (detector, protocol), line in table.groupby(["detector_id", "protocol_label"]):
+        axis.errorbar(line[parameter], line["auc_mean"], yerr=line["auc_std"].fillna(0), marker="o", capsize=3,
+                      label=f"{detector} / {protocol}")
+    axis.set_xlabel({"window": "window W (steps)", "k": "k (neighbours)"}.get(parameter, parameter))
+    axis.set_ylabel("AUC")
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    return save_figure(figure, path)
+
+
+def plot_confusion(confusion: pd.DataFrame, detector: str, path: str | os.PathLike[str]) -> Path:
+    """Injected mode (rows) against diagnosed mode (columns) for one detector, row-normalised."""
+    plt = pyplot()
+    table = confusion[confusion["detector"] == detector].pivot_table(
+        index="failure_mode", columns="diagnosed_mode", values="count", aggfunc="sum", fill_value=0)
+    shares = table.to_numpy() / np.maximum(table.to_numpy().sum(axis=1, keepdims=True), 1)
+    figure, axis = plt.subplots(figsize=(1.6 + 1.0 * table.shape[1], 1.0 + 0.6 * table.shape[0]))
+    axis.imshow(shares, vmin=0, vmax=1, cmap="Blues")
+    axis.set_xticks(range(table.shape[1]), table.columns, rotation=30, ha="right")
+    axis.set_yticks(range(table.shape[0]), table.index)
+    for i in range(table.shape[0]):
+        for j in range(table.shape[1]):
+            axis.text(j, i, f"{int(table.iat[i, j])}", ha="center", va="center", fontsize=8,
+                      color="white" if shares[i, j] > 0.6 else "black")
+    axis.set_xlabel("diagnosed")
+    axis.set_ylabel("injected")
+    axis.set_title(detector, fontsize=10)
+    figure.tight_layout()
+    return save_figure(figure, path)

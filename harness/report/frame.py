@@ -1,0 +1,78 @@
+"""A run directory as tables: one row per finished cell and α, and one row per scored test rollout.
+
+Everything the report and the leaderboard show is computed from these two
+frames, so a table and the figure drawn from it always agree.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from harness.eval.metrics import PROGRESS_POINTS
+
+#: The columns every row of :func:`cells_frame` has (besides ``ba@<progress>``).
+CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
+                "alpha", "auc", "tpr", "tnr", "balanced_accuracy", "detection_time", "window", "k", "metrics",
+                "score_per_step_us", "fit_s")
+BA_COLUMNS = tuple(f"ba@{point}" for point in PROGRESS_POINTS)
+
+
+class RunDirectoryError(ValueError):
+    """A folder that is not a finished or partial ``failbench run`` directory."""
+
+
+def read_run(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The run's ``matrix.json`` and every cell result, whatever its status."""
+    run_dir = Path(run_dir)
+    manifest = run_dir / "matrix.json"
+    if not manifest.exists():
+        raise RunDirectoryError(f"{run_dir}: no matrix.json; is this the --out folder of `failbench run`?")
+    results = [json.loads(path.read_text()) for path in sorted(run_dir.glob("cells/*/result.json"))]
+    return json.loads(manifest.read_text()), results
+
+
+def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
+    """One row per ``ok`` cell, α and rule (``fcp``: the functional CP every detector gets; ``native``)."""
+    rows = []
+    for result in results:
+        if result["status"] != "ok":
+            continue
+        resolved = result.get("resolved_params", result["params"])
+        metrics = resolved.get("metrics")
+        common = {name: result[name] for name in ("cell", "protocol", "protocol_label", "kind", "ood", "detector",
+                                                  "detector_id", "seed")}
+        common |= {"window": resolved.get("window"), "k": resolved.get("k"),
+                   "metrics": ",".join(metrics) if isinstance(metrics, (list, tuple)) else None,
+                   "score_per_step_us": result["timings"]["score_per_step_us"], "fit_s": result["timings"]["fit_s"]}
+        for rule, per_alpha in (("fcp", result["metrics"]), ("native", result.get("native", {}))):
+            for alpha, values in per_alpha.items():
+                curve = {f"ba@{point}": value for point, value in values["ba_vs_progress"].items()}
+                rows.append({**common, "rule": rule, "alpha": float(alpha), "auc": values.get("auc"),
+                             **{name: values[name] for name in ("tpr", "tnr", "balanced_accuracy", "detection_time")},
+                             **curve})
+    return pd.DataFrame(rows, columns=[*CELL_COLUMNS, *BA_COLUMNS])
+
+
+def status_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
+    """Every cell with its status and, for ``n/a`` and ``error``, the reason."""
+    return pd.DataFrame([{"protocol": r["protocol_label"], "detector": r["detector"], "seed": r["seed"],
+                          "status": r["status"], "reason": r.get("reason", "")} for r in results],
+                        columns=["protocol", "detector", "seed", "status", "reason"])
+
+
+def rollouts_frame(run_dir: str | os.PathLike[str], results: list[dict[str, Any]]) -> pd.DataFrame:
+    """One row per scored test rollout of every ``ok`` cell, with the cell's protocol, detector and seed."""
+    frames = []
+    for result in results:
+        path = Path(run_dir) / "cells" / result["cell"] / "scores.parquet"
+        if result["status"] != "ok" or not path.exists():
+            continue
+        table = pd.read_parquet(path)
+        frames.append(table.assign(cell=result["cell"], protocol=result["protocol"], detector=result["detector"],
+                                   detector_id=result["detector_id"], seed=result["seed"]))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

@@ -1,0 +1,166 @@
+"""The report's tables, each a pandas DataFrame computed from the cells and rollouts frames.
+
+Numbers are means over seeds with their standard deviation (``*_mean``,
+``*_std``, ``n`` seeds); :func:`mean_std_pivot` turns a long table into the
+"0.81 ± 0.03" layout the Markdown and HTML show. AUC does not depend on α or
+on the rule, so the AUC tables read each cell once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from harness.detect.diagnosis import MODES
+from harness.info.metrics import METRICS, TRIPLET
+from harness.report.frame import BA_COLUMNS
+
+TRI_INFO_PREFIX = "tri-info"
+
+
+def _per_cell(cells: pd.DataFrame) -> pd.DataFrame:
+    return cells[cells["rule"] == "fcp"].drop_duplicates("cell")
+
+
+def _mean_std(frame: pd.DataFrame, by: Sequence[str], value: str) -> pd.DataFrame:
+    grouped = frame.groupby(list(by), sort=True, dropna=False)[value]
+    out = grouped.agg(["mean", "std", "count"]).reset_index()
+    return out.rename(columns={"mean": f"{value}_mean", "std": f"{value}_std", "count": "n"})
+
+
+def mean_std_pivot(table: pd.DataFrame, index: str | list[str], columns: str | list[str], value: str,
+                   digits: int = 2) -> pd.DataFrame:
+    """A wide table of "mean ± std" strings (just the mean for one seed)."""
+    def cell(row: pd.Series) -> str:
+        mean, std = row[f"{value}_mean"], row[f"{value}_std"]
+        if pd.isna(mean):
+            return "–"
+        return f"{mean:.{digits}f}" if pd.isna(std) else f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+    text = table.assign(_text=table.apply(cell, axis=1))
+    return text.pivot_table(index=index, columns=columns, values="_text", aggfunc="first").fillna("–")
+
+
+def auc_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """AUC (max-pooled score) per detector and protocol."""
+    return _mean_std(_per_cell(cells), ["detector", "protocol_label"], "auc")
+
+
+def alpha_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """First-alarm TPR, TNR, BA and detection time per protocol, detector, rule and α."""
+    keys = ["protocol_label", "detector", "rule", "alpha"]
+    grouped = cells.groupby(keys, sort=True)[["tpr", "tnr", "balanced_accuracy", "detection_time"]]
+    return grouped.mean().reset_index().merge(cells.groupby(keys).size().rename("n").reset_index(), on=keys)
+
+
+def ba_curve_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Balanced accuracy at each progress point (long format) per protocol, detector, rule and α."""
+    long = cells.melt(id_vars=["protocol_label", "detector", "rule", "alpha", "seed"], value_vars=list(BA_COLUMNS),
+                      var_name="progress", value_name="ba")
+    long["progress"] = long["progress"].str.removeprefix("ba@").astype(float)
+    return _mean_std(long, ["protocol_label", "detector", "rule", "alpha", "progress"], "ba")
+
+
+def sensitivity_table(cells: pd.DataFrame, parameter: str) -> pd.DataFrame:
+    """AUC against ``parameter`` (``window`` or ``k``) for each detector id and protocol that varies it.
+
+    Other swept parameters are averaged over.
+    """
+    per_cell = _per_cell(cells).dropna(subset=[parameter])
+    varied = per_cell.groupby(["detector_id", "protocol_label"])[parameter].transform("nunique") > 1
+    table = _mean_std(per_cell[varied], ["detector_id", "protocol_label", parameter], "auc")
+    return table.astype({parameter: int})
+
+
+def _setting(ood: pd.Series) -> pd.Series:
+    return ood.map({False: "ID", True: "OOD"})
+
+
+def logreg_vs_gru_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Single-metric AUC of a logistic regression against the GRU pipeline, ID and OOD (the paper's layout)."""
+    per_cell = _per_cell(cells).dropna(subset=["metrics"])
+    single = per_cell[~per_cell["metrics"].str.contains(",")]
+    model = single["detector_id"].map(lambda d: "LogReg" if d == "logreg" else
+                                      "GRU" if d.startswith(TRI_INFO_PREFIX) else None)
+    single = single.assign(model=model, setting=_setting(single["ood"])).dropna(subset=["model"])
+    return _mean_std(single, ["metrics", "model", "setting"], "auc").rename(columns={"metrics": "metric"})
+
+
+def metric_group(metrics: str) -> str:
+    """The ablation row a metric set belongs to."""
+    names = metrics.split(",")
+    if tuple(names) == TRIPLET:
+        return "triplet"
+    if sorted(names) == sorted(METRICS):
+        return "all eight"
+    return {1: "single", 2: "pair"}.get(len(names), f"{len(names)} metrics")
+
+
+def ablation_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Tri-Info AUC by metric set (triplet, pairs, singles, all eight), ID and OOD."""
+    per_cell = _per_cell(cells)
+    tri = per_cell[per_cell["detector_id"].str.startswith(TRI_INFO_PREFIX)].dropna(subset=["metrics"])
+    tri = tri.assign(group=tri["metrics"].map(metric_group), setting=_setting(tri["ood"]))
+    return _mean_std(tri, ["group", "metrics", "setting"], "auc")
+
+
+def latency_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Median batch-scoring cost per step (µs) per detector id and window."""
+    per_cell = _per_cell(cells)
+    table = per_cell.groupby(["detector_id", per_cell["window"].fillna(-1).astype(int)])["score_per_step_us"]
+    out = table.agg(["median", "count"]).reset_index().rename(columns={"median": "us_per_step_median",
+                                                                        "count": "n"})
+    out["window"] = out["window"].map(lambda w: "–" if w < 0 else str(w))
+    return out
+
+
+def _attributed(rollouts: pd.DataFrame) -> pd.DataFrame:
+    if rollouts.empty or "diagnosed_mode" not in rollouts:
+        return pd.DataFrame(columns=["detector", "failure_mode", "diagnosed_mode"])
+    mask = rollouts["diagnosed_mode"].notna() & rollouts["failure_mode"].notna() & (rollouts["label"] == 1)
+    return rollouts[mask]
+
+
+def attribution_confusion(rollouts: pd.DataFrame) -> pd.DataFrame:
+    """Counts of (detector, injected mode, diagnosed mode) over failed test rollouts with an injected mode."""
+    attributed = _attributed(rollouts)
+    counts = attributed.groupby(["detector", "failure_mode", "diagnosed_mode"]).size().rename("count")
+    return counts.reset_index()
+
+
+def attribution_accuracy(rollouts: pd.DataFrame) -> pd.DataFrame:
+    """Per detector: the share of failures whose diagnosed mode is the injected one.
+
+    Scored over injected modes the diagnosis can name (freeze, drift, phantom_grasp); ``n_other`` counts
+    the failures injected with other modes (drop, knock, sensor corruption), shown in the confusion matrix.
+    """
+    attributed = _attributed(rollouts)
+    nameable = attributed["failure_mode"].isin([mode for mode in MODES if mode != "unknown"])
+    rows = []
+    for detector, group in attributed.groupby("detector"):
+        scored = group[nameable.loc[group.index]]
+        rows.append({"detector": detector, "accuracy": float((scored["failure_mode"] == scored["diagnosed_mode"]
+                                                               ).mean()) if len(scored) else np.nan,
+                     "n": len(scored), "n_other": int(len(group) - len(scored))})
+    return pd.DataFrame(rows, columns=["detector", "accuracy", "n", "n_other"])
+
+
+def lead_time_table(rollouts: pd.DataFrame) -> pd.DataFrame:
+    """Per detector: first-alarm step minus injected onset over failed rollouts with an onset (steps).
+
+    Negative values are alarms before the onset. ``detected`` is the share of those failures with an alarm.
+    """
+    if rollouts.empty:
+        return pd.DataFrame(columns=["detector", "n", "detected", "delay_median", "delay_mean", "before_onset"])
+    failed = rollouts[(rollouts["label"] == 1) & rollouts["failure_onset"].notna()]
+    rows = []
+    for detector, group in failed.groupby("detector"):
+        fired = group[group["alarm_step"].notna()]
+        delay = (fired["alarm_step"] - fired["failure_onset"]).astype(float)
+        rows.append({"detector": detector, "n": len(group), "detected": len(fired) / len(group),
+                     "delay_median": float(delay.median()) if len(delay) else np.nan,
+                     "delay_mean": float(delay.mean()) if len(delay) else np.nan,
+                     "before_onset": float((delay < 0).mean()) if len(delay) else np.nan})
+    return pd.DataFrame(rows, columns=["detector", "n", "detected", "delay_median", "delay_mean", "before_onset"])

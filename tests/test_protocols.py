@@ -1,0 +1,214 @@
+"""Protocols, the matrix file, and the resumable runner on a tiny synthetic store."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+import pandas as pd
+import pytest
+
+from harness.data import RolloutStore
+from harness.data.synthetic import make_synthetic_rollouts
+from harness.detect.diagnosis import MODES
+from harness.protocols import MatrixError, Protocol, expand, load_matrix, load_results, run_matrix
+
+MATRIX = """
+name = "tiny"
+seeds = [0, 1]
+alphas = [0.2, 0.3]
+
+[stores]
+main = "store"
+
+[[protocols]]
+name = "id-a"
+kind = "in-domain"
+store = "main"
+source = { policy = "a", env = "sim:pick" }
+
+[[protocols]]
+name = "a-to-b"
+kind = "cross-model"
+store = "main"
+source = { policy = "a", env = "sim:pick" }
+target = { policy = "b" }
+
+[[protocols]]
+name = "ms-to-pb"
+kind = "sim-to-real"
+store = "main"
+source = { domain = "sim/maniskill", policy = "a" }
+target = { domain = "sim/pybullet" }
+
+[[detectors]]
+id = "var"
+params = { hidden_size = 8, epochs = 2 }
+sweep = { window = [10, 20] }
+
+[[detectors]]
+id = "stac"
+
+[[detectors]]
+id = "fail-detect"
+params = { epochs = 2, hidden_size = 16 }
+"""
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    root = tmp_path_factory.mktemp("matrix")
+    store = RolloutStore(root / "store", create=True)
+    common = {"length": (30, 40), "state_emb_dim": 12, "action_emb_dim": 8}
+    store.extend(make_synthetic_rollouts(40, seed=0, policy="a", env="sim:pick", domain="sim/maniskill",
+                                         id_prefix="a", **common))
+    store.extend(make_synthetic_rollouts(30, seed=1, policy="b", env="sim:pick", domain="sim/maniskill",
+                                         id_prefix="b", length=(30, 40), state_emb_dim=6, action_emb_dim=8))
+    store.extend(make_synthetic_rollouts(30, seed=2, policy="a", env="pb:pick", domain="sim/pybullet",
+                                         id_prefix="c", **common))
+    (root / "matrix.toml").write_text(MATRIX)
+    return root
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "m.toml"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_matrix_expands_protocol_x_variant_x_seed(workspace):
+    cells = expand(load_matrix(workspace / "matrix.toml"))
+    assert len(cells) == 3 * (2 + 1 + 1) * 2
+    labels = {cell.detector_label for cell in cells}
+    assert labels == {"var[window=10]", "var[window=20]", "stac", "fail-detect"}
+
+
+@pytest.mark.parametrize("change, message", [
+    (("id = \"stac\"", "id = \"no-such-detector\""), "unknown detector 'no-such-detector'"),
+    (("store = \"main\"\nsource = { policy = \"a\", env", "store = \"other\"\nsource = { policy = \"a\", env"),
+     "uses store 'other'"),
+    (("alphas = [0.2, 0.3]", "alphas = [0.1, 1.5]"), "alphas must lie in"),
+    (("kind = \"cross-model\"", "kind = \"cross-modal\""), "unknown protocol kind"),
+    (("name = \"tiny\"", "name = \"tiny\"\nsedes = [1]"), "sedes"),
+    (("id = \"stac\"", "id = \"stac\"\n\n[[detectors]]\nid = \"stac\""), "duplicate detector label"),
+])
+def test_matrix_errors_name_the_problem(tmp_path, change, message):
+    with pytest.raises(MatrixError, match=message):
+        load_matrix(_write(tmp_path, MATRIX.replace(*change)))
+
+
+def test_protocol_splits_and_labels(workspace):
+    rollouts = RolloutStore(workspace / "store").read()
+    in_domain = Protocol("id", "in-domain", {"policy": "a", "env": "sim:pick"}).split(rollouts, seed=0)
+    assert [len(in_domain.train), len(in_domain.calibration), len(in_domain.test)] == [24, 8, 8]
+    sim = Protocol("s", "sim-to-real", {"domain": "sim/maniskill", "policy": "a"}, {"domain": "sim/pybullet"})
+    assert sim.label(rollouts) == "s (sim-to-sim, cross-simulator)" and sim.ood
+    split = sim.split(rollouts, seed=1)
+    assert {i.domain for i in split.test.infos} == {"sim/pybullet"} and len(split.test) == 30
+    with pytest.raises(ValueError, match="no episode matches the target"):
+        Protocol("x", "cross-model", {"policy": "a"}, {"policy": "zzz"}).split(rollouts, seed=0)
+    with pytest.raises(ValueError, match="share"):
+        Protocol("x", "cross-task", {"policy": "a"}, {"domain": "sim/pybullet"}).split(rollouts, seed=0)
+
+
+def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
+    matrix = load_matrix(workspace / "matrix.toml")
+    out = tmp_path / "run"
+    summary = run_matrix(matrix, out)
+    assert summary.total == 24 and summary.skipped == 0 and summary.counts.get("error", 0) == 0
+    results = {(r["protocol"], r["detector"], r["seed"]): r for r in load_results(out)}
+    assert len(results) == 24
+    ok = results[("id-a", "var[window=10]", 0)]
+    assert ok["status"] == "ok" and set(ok["metrics"]) == {"0.2", "0.3"} and 0 <= ok["metrics"]["0.2"]["auc"] <= 1
+    assert ok["params"]["window"] == 10 and ok["sizes"] == {"train": 24, "calibration": 8, "test": 8}
+    assert results[("a-to-b", "var[window=10]", 0)]["params"]["hidden_size"] == 8  # matrix wins over OOD defaults
+    assert set(results[("id-a", "stac", 1)]["native"]) == {"0.2", "0.3"}
+    na = results[("a-to-b", "fail-detect", 0)]
+    assert na["status"] == "n/a" and "state_emb dims 12 vs 6" in na["reason"]
+    assert results[("ms-to-pb", "stac", 0)]["protocol_label"] == "ms-to-pb (sim-to-sim, cross-simulator)"
+    scores = pd.read_parquet(out / "cells" / ok["cell"] / "scores.parquet")
+    assert len(scores) == 8 and set(scores["label"]) <= {0, 1} and all(len(s) >= 30 for s in scores["scores"])
+    assert scores["diagnosed_mode"].isna().all()  # var's signal is not one the mode rules read
+    assert (scores["failure_mode"].notna() == (scores["label"] == 1)).all()
+
+    again = run_matrix(matrix, out)
+    assert again.skipped == 24 and sum(again.counts.values()) == 0
+
+    stale = out / "cells" / ok["cell"]
+    result = json.loads((stale / "result.json").read_text())
+    (stale / "result.json").write_text(json.dumps({**result, "status": "error"}))
+    rerun = run_matrix(matrix, out)
+    assert rerun.skipped == 23 and rerun.counts == {"ok": 1}
+    assert json.loads((stale / "result.json").read_text())["metrics"] == ok["metrics"]
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def _metrics(out):
+    return {r["cell"]: (r["status"], r.get("metrics"), r.get("native")) for r in load_results(out)}
+
+
+def _small_matrix(workspace, tmp_path):
+    return load_matrix(_write(tmp_path, MATRIX.replace("seeds = [0, 1]", "seeds = [0]").replace(
+        'main = "store"', f'main = "{workspace / "store"}"').replace(
+        'id = "fail-detect"',
+        'id = "grad"\nparams = { hidden_size = 8, epochs = 2 }\n\n[[detectors]]\nid = "fail-detect"')))
+
+
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_executors_give_the_serial_results(workspace, tmp_path, executor, request):
+    if executor == "ray":
+        request.getfixturevalue("ray_cluster")
+    matrix = _small_matrix(workspace, tmp_path)
+    serial, parallel = tmp_path / "serial", tmp_path / executor
+    run_matrix(matrix, serial, workers=1)
+    summary = run_matrix(matrix, parallel, executor=executor, workers=2)
+    assert summary.total == 15 and summary.counts.get("error", 0) == 0
+    assert _metrics(serial) == _metrics(parallel) and len(_metrics(serial)) == 15
+    for cell, (status, _, _) in _metrics(serial).items():
+        if status != "ok":
+            continue
+        assert (pd.read_parquet(serial / "cells" / cell / "scores.parquet").equals(
+            pd.read_parquet(parallel / "cells" / cell / "scores.parquet")))
+
+
+def test_rerun_hits_the_signal_cache(workspace, tmp_path, monkeypatch):
+    monkeypatch.setenv("FAILBENCH_CACHE", str(tmp_path / "cache"))
+    path = _write(tmp_path, f"""
+        name = "cached"
+        seeds = [0]
+        alphas = [0.2]
+        [stores]
+        main = "{workspace / 'store'}"
+        [[protocols]]
+        name = "id-a"
+        kind = "in-domain"
+        store = "main"
+        source = {{ policy = "a", env = "sim:pick" }}
+        [[detectors]]
+        id = "tri-info"
+        params = {{ projection = "pca", window = 10, k = 3, hidden_size = 8, epochs = 2 }}
+        """)
+    matrix = load_matrix(path)
+    run_matrix(matrix, tmp_path / "first")
+    run_matrix(matrix, tmp_path / "second")
+    (first,), (second,) = load_results(tmp_path / "first"), load_results(tmp_path / "second")
+    lookups = first["signal_cache"]["hits"] + first["signal_cache"]["misses"]
+    assert first["signal_cache"]["misses"] >= first["sizes"]["train"]  # every training rollout computed once
+    assert second["signal_cache"] == {"hits": lookups, "misses": 0}
+    assert second["metrics"] == first["metrics"]
+    table = pd.read_parquet(tmp_path / "first" / "cells" / first["cell"] / "scores.parquet")
+    assert table["diagnosed_mode"].isin(MODES).all() and len(table) == first["sizes"]["test"]
+    fired = table["alarm_step"].notna()
+    assert (table.loc[fired, "alarm_step"] < table.loc[fired, "length"]).all()
+
+
+def test_run_rejects_unknown_executor(workspace, tmp_path):
+    with pytest.raises(ValueError, match="executor must be one of"):
+        run_matrix(load_matrix(workspace / "matrix.toml"), tmp_path / "x", executor="slurm")

@@ -1,0 +1,188 @@
+"""Report, leaderboard and dashboard, end to end on one small run (synthetic rollouts with injected modes)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from harness.cli import app
+from harness.data import RolloutStore
+from harness.data.synthetic import make_synthetic_rollouts
+from harness.leaderboard import publish
+from harness.protocols import load_matrix, load_results, run_matrix
+from harness.report import write_report
+from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
+
+MATRIX = """
+name = "report-test"
+seeds = [0, 1]
+alphas = [0.2, 0.3]
+
+[stores]
+main = "store"
+
+[[protocols]]
+name = "id-a"
+kind = "in-domain"
+store = "main"
+source = { policy = "a", domain = "sim/maniskill" }
+
+[[protocols]]
+name = "ms-to-pb"
+kind = "sim-to-real"
+store = "main"
+source = { policy = "a", domain = "sim/maniskill" }
+target = { domain = "sim/pybullet" }
+
+[[detectors]]
+id = "tri-info"
+params = { projection = "pca", k = 3, hidden_size = 8, epochs = 3 }
+sweep = { window = [10, 20] }
+
+[[detectors]]
+id = "tri-info"
+label = "gru[h_a]"
+params = { projection = "pca", k = 3, window = 10, hidden_size = 8, epochs = 3, metrics = ["h_a"] }
+
+[[detectors]]
+id = "logreg"
+label = "logreg[h_a]"
+params = { projection = "pca", k = 3, window = 10, metrics = ["h_a"] }
+
+[[detectors]]
+id = "stac"
+"""
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    store = RolloutStore(root / "store", create=True)
+    common = {"length": (40, 50), "state_emb_dim": 12, "action_emb_dim": 8, "env": "sim:pick"}
+    store.extend(make_synthetic_rollouts(40, seed=0, policy="a", domain="sim/maniskill", id_prefix="a", **common))
+    store.extend(make_synthetic_rollouts(24, seed=1, policy="a", domain="sim/pybullet", id_prefix="p", **common))
+    (root / "matrix.toml").write_text(MATRIX)
+    run_matrix(load_matrix(root / "matrix.toml"), root / "run")
+    return root / "run"
+
+
+def test_report_writes_every_table_and_figure(run, tmp_path):
+    report = write_report(run, tmp_path / "report")
+    index = json.loads((tmp_path / "report" / "index.json").read_text())
+    for name in index["files"]["csv"] + index["files"]["png"]:
+        assert (tmp_path / "report" / name).stat().st_size > 0, name
+    for name in index["files"]["png"]:
+        assert (tmp_path / "report" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert {"ba_id-a.png", "ba_ms-to-pb-sim-to-sim-cross-simulator.png", "sensitivity_window.png",
+            "correlation_main.png", "confusion_tri-info-window-10.png"} <= set(index["files"]["png"])
+
+    results = [r for r in load_results(run) if r["status"] == "ok"]
+    auc = report.tables["auc"].set_index(["detector", "protocol_label"])
+    expected = pd.DataFrame([{"detector": r["detector"], "protocol_label": r["protocol_label"],
+                              "auc": r["metrics"]["0.2"]["auc"]} for r in results])
+    for (detector, protocol), group in expected.groupby(["detector", "protocol_label"]):
+        assert auc.loc[(detector, protocol), "auc_mean"] == pytest.approx(group["auc"].mean())
+        assert auc.loc[(detector, protocol), "n"] == 2
+    assert len(auc) == 5 * 2
+
+    window = report.tables["sensitivity_window"]
+    assert set(window["window"]) == {10, 20} and set(window["detector_id"]) == {"tri-info"}
+    assert report.tables["sensitivity_k"].empty  # k was not swept
+    layout = report.tables["logreg_vs_gru"]
+    assert set(zip(layout["model"], layout["setting"])) == {("LogReg", "ID"), ("LogReg", "OOD"), ("GRU", "ID"),
+                                                             ("GRU", "OOD")}
+    assert set(report.tables["ablation"]["group"]) == {"triplet", "single"}
+    alpha = report.tables["alpha"]
+    assert set(alpha["rule"]) == {"fcp", "native"} and set(alpha.loc[alpha["rule"] == "native", "detector"]) == {"stac"}
+    assert set(report.tables["ba_curves"]["progress"]) == {round(p / 10, 1) for p in range(1, 11)}
+
+    accuracy = report.tables["attribution_accuracy"].set_index("detector")
+    assert set(accuracy.index) == {"tri-info[window=10]", "tri-info[window=20]"}  # the single-signal GRU cannot name
+    confusion = report.tables["attribution_confusion"]
+    assert set(confusion["failure_mode"]) <= {"freeze", "drift", "phantom_grasp"}
+    assert confusion.groupby("detector")["count"].sum().to_dict() == accuracy["n"].to_dict()
+    lead = report.tables["lead_time"]
+    assert set(lead["detector"]) == {r["detector"] for r in results} and (lead["detected"].between(0, 1)).all()
+    correlation = pd.read_csv(tmp_path / "report" / "correlation_main.csv", index_col=0)
+    assert correlation.shape == (8, 8) and np.allclose(np.diag(correlation.to_numpy()), 1.0)
+
+
+def _chromium(page, screenshot):
+    binary = shutil.which("chromium")
+    assert binary, "Debian's chromium is missing; scripts/setup.sh installs it"
+    common = [binary, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--v=0",
+              "--window-size=1280,1600"]
+    dom = subprocess.run([*common, "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
+    subprocess.run([*common, f"--screenshot={screenshot}", page.as_uri()], capture_output=True, timeout=120,
+                   check=True)
+    console = [line for line in dom.stderr.splitlines() if ":CONSOLE" in line]
+    return dom.stdout, console
+
+
+def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
+    out = tmp_path / "leaderboards" / "tiny"
+    published = publish(run, out, name="tiny")
+    board = json.loads((out / "leaderboard.json").read_text())
+    assert board["name"] == "tiny" and board["version"] and len(board["config_hash"]) == 12 and board["date"]
+    assert len(board["tables"]["auc"]) == 10
+    markdown = (out / "README.md").read_text()
+    assert "## AUC (mean ± std over seeds)" in markdown and "tri-info[window=10]" in markdown
+    assert "α = 0.2" in markdown and "native rule" in markdown
+    assert pd.read_csv(out / "leaderboard.csv").shape[0] == 10
+    names = {p.relative_to(out).as_posix() for p in published.pages}
+    assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 2
+
+    for page in published.pages:
+        text = page.read_text()
+        assert "http://" not in text and "https://" not in text and "<script" not in text
+        for source in [part.split("'")[0] for part in text.split("src='")[1:]]:
+            assert (page.parent / source).resolve().exists(), (page, source)
+    dom, console = _chromium(out / "index.html", tmp_path / "index.png")
+    assert console == []
+    assert len(re.findall(r'<table[^>]*class="[^"]*\bboard\b', dom)) >= 4 and "tri-info[window=20]" in dom
+    assert (tmp_path / "index.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    dom, console = _chromium(out / "protocols" / "ms-to-pb-sim-to-sim-cross-simulator.html", tmp_path / "p.png")
+    assert console == [] and "sim-to-sim, cross-simulator" in dom
+
+
+def test_dashboard_and_gallery(run, tmp_path):
+    results = {r["detector"]: r for r in load_results(run) if r["status"] == "ok" and r["protocol"] == "id-a"
+               and r["seed"] == 0}
+    cell = results["tri-info[window=10]"]
+    rows = pd.read_parquet(run / "cells" / cell["cell"] / "scores.parquet")
+    failed = rows[(rows["label"] == 1) & rows["failure_mode"].notna()].iloc[0]
+    view = episode_view(run, failed["episode_id"], detector="tri-info[window=10]", protocol="id-a", seed=0)
+    assert view.signal_names == ["h_a", "i_a_a1", "i_ss1_a"] and view.signals.shape == (failed["length"], 3)
+    assert view.alarm_step == (None if pd.isna(failed["alarm_step"]) else failed["alarm_step"])
+    assert view.failure_mode == failed["failure_mode"] and view.diagnosed_mode == failed["diagnosed_mode"]
+    assert np.isfinite(view.threshold[:failed["scored_length"]]).all()
+    png, page = write_dashboard(view, tmp_path / "dash")
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.name in page.read_text()
+
+    png, page = write_gallery(run, tmp_path / "dash", count=4, detector="tri-info[window=10]", protocol="id-a",
+                              seed=0)
+    facts = json.loads((tmp_path / "dash" / "gallery.json").read_text())
+    assert len(facts) == 4 and sum(f["outcome"] == "failure" for f in facts) == 2
+    with pytest.raises(DashboardError, match="not a test episode"):
+        episode_view(run, "no-such-episode", detector="tri-info[window=10]", protocol="id-a", seed=0)
+    with pytest.raises(DashboardError, match="not calibrated"):
+        episode_view(run, None, detector="stac", protocol="id-a", seed=0, alpha=0.5)
+
+
+def test_cli_report_publish_and_dashboard(run, tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(app, ["report", str(run), "--out", str(tmp_path / "r"), "--no-correlation"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "r" / "auc.csv").exists() and not (tmp_path / "r" / "correlation_main.csv").exists()
+    result = runner.invoke(app, ["dashboard", str(run), "--gallery", "2", "--out", str(tmp_path / "d")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "d" / "gallery.png").exists()
+    result = runner.invoke(app, ["report", str(tmp_path)])
+    assert result.exit_code == 2 and "no matrix.json" in result.output

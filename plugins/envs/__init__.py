@@ -1,1 +1,22 @@
-"""Built-in environment plugins (none registered yet: ManiSkill3 and PyBullet tasks land with the simulators)."""
+"""Built-in environment plugins: ManiSkill3 and PyBullet tasks under one observation and action convention.
+
+This module stays light: the simulator adapters are named as strings and
+imported only when an environment is made. See :mod:`plugins.envs.convention`
+for the convention and :mod:`plugins.envs.tasks` for the catalogue.
+"""
+
+from __future__ import annotations
+
+from harness.plugins import PluginSpec, hookimpl
+from plugins.envs.tasks import TASKS
+
+_TARGETS = {
+    "maniskill": ("plugins.envs.maniskill_sim:ManiSkillPlugin", ("mani_skill", "sapien")),
+    "pybullet": ("plugins.envs.pybullet_sim:PyBulletPlugin", ("pybullet", "pybullet_data")),
+}
+
+
+@hookimpl
+def failbench_register_envs() -> list[PluginSpec]:
+    return [PluginSpec(spec.env_id, _TARGETS[spec.simulator][0], dependencies=_TARGETS[spec.simulator][1],
+                       summary=spec.summary) for spec in TASKS]

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkab
 
 import numpy as np
 
-from harness.data import MissingFieldError, NotApplicableError, RolloutSet
+from harness.data import MissingFieldError, NotApplicableError, Rollout, RolloutSet
 from harness.errors import MonitorUnavailableError, NotFittedError
 
 if TYPE_CHECKING:
@@ -40,6 +40,14 @@ class StepRecord:
     action_emb: np.ndarray
     latent: np.ndarray | None = None
     sampled_chunks: np.ndarray | None = None
+
+
+def step_records(rollout: Rollout) -> list[StepRecord]:
+    """The rollout's steps as the records a policy would have exposed online, for replaying into a monitor."""
+    return [StepRecord(action=rollout.actions[t], state_emb=rollout.state_emb[t], action_emb=rollout.action_emb[t],
+                       latent=None if rollout.latent is None else rollout.latent[t],
+                       sampled_chunks=None if rollout.sampled_chunks is None else rollout.sampled_chunks[t])
+            for t in range(rollout.length)]
 
 
 @runtime_checkable

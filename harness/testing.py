@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.contracts import Detector, StepRecord
+from harness.contracts import Detector, step_records
 from harness.data import OPTIONAL_STEP_FIELDS, STEP_FIELDS, MissingFieldError, RolloutSet
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.errors import MonitorUnavailableError, NotFittedError
@@ -192,11 +192,7 @@ def check_monitor_matches_score(prototype: Detector, train: RolloutSet, test: Ro
     batch = detector.score(test)
     for rollout, expected in zip(test, batch):
         monitor.reset()
-        streamed = np.array([monitor.update(StepRecord(
-            action=rollout.actions[t], state_emb=rollout.state_emb[t], action_emb=rollout.action_emb[t],
-            latent=None if rollout.latent is None else rollout.latent[t],
-            sampled_chunks=None if rollout.sampled_chunks is None else rollout.sampled_chunks[t],
-        )) for t in range(rollout.length)])
+        streamed = np.array([monitor.update(record) for record in step_records(rollout)])
         if not np.allclose(streamed, expected, **_TOLERANCE):
             raise _fail("monitor", f"episode {rollout.episode_id!r}: monitor.update() scores differ from score() "
                                    f"(max difference {np.max(np.abs(streamed - expected)):.3g})")

@@ -103,6 +103,10 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     assert set(alpha["rule"]) == {"fcp", "native"} and set(alpha.loc[alpha["rule"] == "native", "detector"]) == {"stac"}
     assert set(report.tables["ba_curves"]["progress"]) == {round(p / 10, 1) for p in range(1, 11)}
 
+    latency = report.tables["latency"].set_index(["detector_id", "window"])
+    assert {("tri-info", "10"), ("tri-info", "20"), ("stac", "–")} <= set(latency.index)
+    assert (latency.loc[[("tri-info", "10"), ("stac", "–")], "monitor_us_median"] > 0).all()
+
     accuracy = report.tables["attribution_accuracy"].set_index("detector")
     assert set(accuracy.index) == {"tri-info[window=10]", "tri-info[window=20]"}  # the single-signal GRU cannot name
     confusion = report.tables["attribution_confusion"]

@@ -92,7 +92,8 @@ class Views:
                                         "delay = first-alarm step − injected onset (steps; negative: before the "
                                         "onset); accuracy over freeze / drift / phantom_grasp injections."))
             latency = self.report.tables["latency"]
-            sections.append(Section("Batch scoring cost per step (µs, median over cells)", latency))
+            sections.append(Section("Cost per step: one online monitor update and batch scoring (µs, median "
+                                    "over cells)", latency))
         return sections
 
     # -- figures --------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ the matrix leaves unset: ``hidden_size=32`` and ``unseen_policy="fit"``
 
 from __future__ import annotations
 
+import inspect
 import platform
 import time
 import traceback
@@ -26,16 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from harness.contracts import NativelyCalibrated
-from harness.data import NotApplicableError, RolloutSet
+from harness.contracts import NativelyCalibrated, step_records
+from harness.data import NotApplicableError, Rollout, RolloutSet
 from harness.detect.conformal import FunctionalCP, progress_of
 from harness.detect.diagnosis import can_diagnose
-from harness.eval import (
-    alarm_stats,
-    balanced_accuracy_vs_progress,
-    evaluate,
-    task_min_lengths,
-)
+from harness.errors import MonitorUnavailableError
+from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, task_min_lengths
 from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
 from harness.info.signals import default_cache
 from harness.protocols.matrix import Cell
@@ -114,7 +111,8 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         scored = time.perf_counter()
         result["timings"] = {"fit_s": fitted - started, "score_s": scored - fitted,
                              "score_per_step_us": (scored - fitted) * 1e6 / max(
-                                 1, int(calibration.lengths().sum() + split.test.lengths().sum()))}
+                                 1, int(calibration.lengths().sum() + split.test.lengths().sum())),
+                             "monitor_step_us": _monitor_step_us(detector, split.test.load()[0])}
         everything = RolloutSet.concat(split.train, split.calibration, split.test)
         shortest = task_min_lengths(everything.lengths(), [info.task for info in everything.infos])
         cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(calibration), shortest)
@@ -152,6 +150,21 @@ def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: 
         return [None] * len(test)
     detector.calibrate(calibration, alpha=alpha)
     return [diagnosis.mode for diagnosis in detector.diagnose(test)]
+
+
+def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
+    """Median cost of one online monitor update over a test rollout (µs), or None without a monitor."""
+    try:
+        wants_policy = "policy" in inspect.signature(detector.monitor).parameters
+        monitor = detector.monitor(policy=rollout.policy) if wants_policy else detector.monitor()
+    except MonitorUnavailableError:
+        return None
+    costs = []
+    for record in step_records(rollout):
+        started = time.perf_counter_ns()
+        monitor.update(record)
+        costs.append(time.perf_counter_ns() - started)
+    return float(np.median(costs)) / 1e3
 
 
 def _signals(detector: Any, test: RolloutSet) -> list[np.ndarray | None]:

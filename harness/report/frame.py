@@ -18,7 +18,7 @@ from harness.eval.metrics import PROGRESS_POINTS
 #: The columns every row of :func:`cells_frame` has (besides ``ba@<progress>``).
 CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
                 "alpha", "auc", "tpr", "tnr", "balanced_accuracy", "detection_time", "window", "k", "metrics",
-                "score_per_step_us", "fit_s")
+                "score_per_step_us", "monitor_step_us", "fit_s")
 BA_COLUMNS = tuple(f"ba@{point}" for point in PROGRESS_POINTS)
 
 
@@ -48,7 +48,7 @@ def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
                                                   "detector_id", "seed")}
         common |= {"window": resolved.get("window"), "k": resolved.get("k"),
                    "metrics": ",".join(metrics) if isinstance(metrics, (list, tuple)) else None,
-                   "score_per_step_us": result["timings"]["score_per_step_us"], "fit_s": result["timings"]["fit_s"]}
+                   **{name: result["timings"].get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s")}}
         for rule, per_alpha in (("fcp", result["metrics"]), ("native", result.get("native", {}))):
             for alpha, values in per_alpha.items():
                 curve = {f"ba@{point}": value for point, value in values["ba_vs_progress"].items()}

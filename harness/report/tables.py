@@ -107,11 +107,14 @@ def ablation_table(cells: pd.DataFrame) -> pd.DataFrame:
 
 
 def latency_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Median batch-scoring cost per step (µs) per detector id and window."""
-    per_cell = _per_cell(cells)
-    table = per_cell.groupby(["detector_id", per_cell["window"].fillna(-1).astype(int)])["score_per_step_us"]
-    out = table.agg(["median", "count"]).reset_index().rename(columns={"median": "us_per_step_median",
-                                                                        "count": "n"})
+    """Per detector id and window: the median cost per step of one online monitor update and of batch scoring (µs).
+
+    The monitor cost is one inference in a control loop (empty for detectors without a streaming monitor).
+    """
+    per_cell = _per_cell(cells).assign(window=lambda f: f["window"].fillna(-1).astype(int))
+    grouped = per_cell.groupby(["detector_id", "window"])
+    out = grouped.agg(monitor_us_median=("monitor_step_us", "median"), batch_us_median=("score_per_step_us", "median"),
+                      n=("cell", "count")).reset_index()
     out["window"] = out["window"].map(lambda w: "–" if w < 0 else str(w))
     return out
 

@@ -8,6 +8,7 @@ import pytest
 from harness import make_detector
 from harness.contracts import NativelyCalibrated
 from harness.data import MissingFieldError, NotApplicableError, RolloutSet
+from harness.data.synthetic import make_synthetic_rollouts
 from harness.eval.metrics import auc_max_pooled
 from harness.testing import check_detector
 from tests.baseline_cases import make_case
@@ -130,3 +131,13 @@ def test_fiper_native_rule_needs_both_indicators():
 
     assert alarm_rate(both) >= 0.9
     assert alarm_rate(novel_only) <= 0.3 and alarm_rate(uncertain_only) <= 0.3
+
+
+def test_monitors_refuse_a_policy_they_were_not_fitted_on():
+    train = make_synthetic_rollouts(12, seed=0, policy="a", length=(30, 30), n_samples=8, chunk_horizon=8,
+                                    exec_horizon=4)
+    for name in ("stac", "var"):
+        detector = make_detector(name, **({} if name == "stac" else {"hidden_size": 8, "epochs": 1})).fit(train)
+        with pytest.raises(ValueError, match="no signals fitted for policy 'b'"):
+            detector.monitor(policy="b")
+        assert detector.monitor(policy="a") is not None

@@ -202,12 +202,7 @@ class SignalFusionDetector(Detector):
     def monitor(self, *, policy: str | None = None, horizon: int | None = None) -> SignalMonitor:
         """A streaming monitor; ``horizon`` (expected episode length) maps steps to progress for θ."""
         self._check_fitted()
-        policies = self.signal_policies()
-        if policy is None:
-            if len(policies) != 1:
-                raise ValueError(f"this detector was trained on several policies {policies}; name one")
-            policy = policies[0]
-        return SignalMonitor(self, self._signal_stream(policy), horizon)
+        return SignalMonitor(self, self._signal_stream(monitored_policy(policy, self.signal_policies())), horizon)
 
     @abc.abstractmethod
     def signal_policies(self) -> list[str]:
@@ -256,3 +251,15 @@ class SignalMonitor:
         self._t += 1
         return StepResult(p_fail=p_fail, score=float(score), threshold=threshold, alarm=alarm, alarmed=self._alarmed,
                           names=detector.signal_names, z=z, progress=progress, diagnoser=self._diagnoser)
+
+
+def monitored_policy(policy: str | None, known: list[str]) -> str:
+    """The policy a monitor serves: ``policy`` if the detector knows it, or the only one it knows."""
+    if policy is None:
+        if len(known) != 1:
+            raise ValueError(f"this detector was trained on several policies {known}; name one")
+        return known[0]
+    if policy not in known:
+        raise ValueError(f"this detector has no signals fitted for policy {policy!r} (it knows {known}); fit it on "
+                         f"rollouts that include {policy!r}")
+    return policy

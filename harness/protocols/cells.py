@@ -112,7 +112,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         result["timings"] = {"fit_s": fitted - started, "score_s": scored - fitted,
                              "score_per_step_us": (scored - fitted) * 1e6 / max(
                                  1, int(calibration.lengths().sum() + split.test.lengths().sum())),
-                             "monitor_step_us": _monitor_step_us(detector, split.test.load()[0])}
+                             "monitor_step_us": _monitor_step_us(detector, calibration.load()[0])}
         everything = RolloutSet.concat(split.train, split.calibration, split.test)
         shortest = task_min_lengths(everything.lengths(), [info.task for info in everything.infos])
         cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(calibration), shortest)
@@ -153,7 +153,7 @@ def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: 
 
 
 def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
-    """Median cost of one online monitor update over a test rollout (µs), or None without a monitor."""
+    """Median cost of one online monitor update over a rollout of a training policy (µs); None without a monitor."""
     try:
         wants_policy = "policy" in inspect.signature(detector.monitor).parameters
         monitor = detector.monitor(policy=rollout.policy) if wants_policy else detector.monitor()

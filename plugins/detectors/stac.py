@@ -22,6 +22,7 @@ import numpy as np
 from harness.contracts import Detector, StepRecord
 from harness.data import RolloutSet
 from harness.detect.native import QuantileRule
+from harness.detect.pipeline import monitored_policy
 from harness.info import chunks
 
 
@@ -80,11 +81,7 @@ class StacDetector(Detector):
     def monitor(self, *, policy: str | None = None) -> _CumulativeStacMonitor:
         """A streaming monitor of the cumulative score for one training policy's call period."""
         self._check_fitted()
-        if policy is None:
-            if len(self.exec_horizons_) != 1:
-                raise ValueError(f"this detector was fitted on several policies {sorted(self.exec_horizons_)}; "
-                                 f"name one")
-            policy = next(iter(self.exec_horizons_))
+        policy = monitored_policy(policy, sorted(self.exec_horizons_))
         return _CumulativeStacMonitor(chunks.ChunkStream(self._per_call, self.exec_horizons_[policy]))
 
 

@@ -17,3 +17,10 @@ def make_rollout(episode_id: str = "ep-0", length: int = 10, **changes) -> Rollo
     )
     fields.update(changes)
     return Rollout(**fields)
+
+
+#: LeRobot config overrides for policies small enough to train in seconds (tests only; see plugins.policies).
+TINY_ACT = {"dim_model": 32, "dim_feedforward": 64, "n_heads": 2, "n_encoder_layers": 1, "n_vae_encoder_layers": 1,
+            "chunk_size": 10, "n_action_steps": 5}
+TINY_DIFFUSION = {"down_dims": [16, 32], "horizon": 8, "n_action_steps": 4, "num_inference_steps": 3,
+                  "diffusion_step_embed_dim": 16}

@@ -31,7 +31,8 @@ import os
 import shutil
 import uuid
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -89,30 +90,58 @@ def export_lerobot(rollouts: RolloutSet, out: str | os.PathLike[str], *, repo_id
 
 def _write_dataset(rollouts: RolloutSet, fields: dict[str, tuple[int, ...]], root: Path, *, repo_id: str,
                    fps: int, progress: Progress) -> None:
+    features = {FEATURE_OF_FIELD[name]: {"dtype": "float32", "shape": (int(np.prod(shape)),), "names": None}
+                for name, shape in fields.items()}
+    features[SUCCESS_FEATURE] = {"dtype": "bool", "shape": (1,), "names": None}
+    sidecar: dict[str, Any] = {"schema_version": 1, "shapes": {k: list(v) for k, v in fields.items()},
+                               "episodes": {}}
+
+    def episodes() -> Iterator[LeRobotEpisode]:
+        for index, rollout in enumerate(progress(rollouts)):
+            columns = {FEATURE_OF_FIELD[name]: np.asarray(getattr(rollout, name), np.float32).reshape(
+                rollout.length, -1) for name in fields}
+            columns[SUCCESS_FEATURE] = np.full((rollout.length, 1), rollout.success)
+            header = rollout.info().to_json()
+            sidecar["episodes"][str(index)] = {k: v for k, v in header.items() if k not in ("length", "shapes")}
+            yield LeRobotEpisode(rollout.task, columns)
+
+    write_lerobot_episodes(episodes(), features, root, repo_id=repo_id, fps=fps)
+    (root / SIDECAR).write_text(json.dumps(sidecar, indent=1))
+
+
+@dataclass(frozen=True)
+class LeRobotEpisode:
+    """One episode to write: its task string and one array per feature, time first (``columns[name][t]``)."""
+
+    task: str
+    columns: dict[str, np.ndarray]
+
+
+def write_lerobot_episodes(episodes: Iterable[LeRobotEpisode], features: dict[str, dict[str, Any]],
+                           root: Path, *, repo_id: str, fps: int) -> None:
+    """Write ``episodes`` as a new LeRobotDataset v3.0 at ``root`` (images as PNG frames, no videos).
+
+    ``features`` is LeRobot's feature spec (``{"action": {"dtype": "float32",
+    "shape": (4,), "names": None}, ...}``); every episode must have a column
+    for each feature. Shared by :func:`export_lerobot` and the policy
+    plugins' demonstration recorder.
+    """
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     datasets.disable_progress_bars()
-    features = {FEATURE_OF_FIELD[name]: {"dtype": "float32", "shape": (int(np.prod(shape)),), "names": None}
-                for name, shape in fields.items()}
-    features[SUCCESS_FEATURE] = {"dtype": "bool", "shape": (1,), "names": None}
     dataset = LeRobotDataset.create(repo_id, fps, features, root=root, use_videos=False)
-    sidecar: dict[str, Any] = {"schema_version": 1, "shapes": {k: list(v) for k, v in fields.items()},
-                               "episodes": {}}
-    for index, rollout in enumerate(progress(rollouts)):
-        columns = {FEATURE_OF_FIELD[name]: np.asarray(getattr(rollout, name), np.float32).reshape(
-            rollout.length, -1) for name in fields}
-        success = np.array([rollout.success])
-        for t in range(rollout.length):
-            frame = {feature: values[t] for feature, values in columns.items()}
-            frame[SUCCESS_FEATURE] = success
-            frame["task"] = rollout.task
+    for index, episode in enumerate(episodes):
+        missing = sorted(set(features) - set(episode.columns))
+        if missing:
+            raise ValueError(f"{root}: episode {index} has no column for feature(s) {missing}")
+        length = len(next(iter(episode.columns.values())))
+        for t in range(length):
+            frame = {feature: episode.columns[feature][t] for feature in features}
+            frame["task"] = episode.task
             dataset.add_frame(frame)
         dataset.save_episode()
-        header = rollout.info().to_json()
-        sidecar["episodes"][str(index)] = {k: v for k, v in header.items() if k not in ("length", "shapes")}
     dataset.finalize()
-    (root / SIDECAR).write_text(json.dumps(sidecar, indent=1))
 
 
 def import_lerobot(root: str | os.PathLike[str], *, repo_id: str | None = None, policy: str = "lerobot",

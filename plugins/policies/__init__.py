@@ -1,1 +1,28 @@
-"""Built-in policy plugins (none registered yet: LeRobot ACT, Diffusion Policy and scripted experts land later)."""
+"""Built-in policy plugins: LeRobot ACT and Diffusion Policy adapters with embedding capture, and scripted experts.
+
+This module stays light: the adapters are named as strings and imported only
+when a policy is made. Every factory takes ``env=`` (the environment the
+policy will act in: the scripted expert is built from it, learned policies
+check their checkpoint's shapes against it). See
+:mod:`plugins.policies.lerobot_policy` for what is recorded per call and per
+step, and :mod:`plugins.policies.training` for ``failbench train-policy``.
+"""
+
+from __future__ import annotations
+
+from harness.plugins import PluginSpec, hookimpl
+
+_LEROBOT = ("torch", "lerobot")
+
+
+@hookimpl
+def failbench_register_policies() -> list[PluginSpec]:
+    return [
+        PluginSpec("lerobot-act", "plugins.policies.lerobot_policy:ACTPolicyAdapter", dependencies=_LEROBOT,
+                   summary="LeRobot ACT checkpoint (checkpoint=CKPT); deterministic, no sampled chunks"),
+        PluginSpec("lerobot-diffusion", "plugins.policies.lerobot_policy:DiffusionPolicyAdapter",
+                   dependencies=_LEROBOT,
+                   summary="LeRobot Diffusion Policy checkpoint (checkpoint=CKPT); samples=16 chunks per call"),
+        PluginSpec("scripted", "plugins.policies.scripted:ScriptedPolicy",
+                   summary="the env's scripted expert with Gaussian action noise (noise=0.0); identity encoder"),
+    ]

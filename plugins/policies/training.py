@@ -1,0 +1,101 @@
+"""Train a LeRobot ACT or Diffusion Policy on scripted-expert demonstrations, offline, and save a checkpoint.
+
+:func:`train_policy` records ``demos`` successful expert episodes as a
+LeRobotDataset v3.0, loads it through ``LeRobotDataset`` with the policy's
+chunk offsets (``delta_timestamps``), normalises with the dataset's
+statistics (lerobot 0.4.4 keeps normalisation outside the policy, in the
+pre/post-processors) and optimises with the policy's own optimizer preset at
+a constant learning rate. Everything is seeded: the same arguments give the
+same checkpoint. The folder appears only when training finished
+(:func:`harness.atomic.atomic_directory`). See :mod:`plugins.policies.checkpoints`
+for the folder layout and the default sizes.
+
+Undertrained checkpoints (fewer ``steps`` or ``demos``) are how failbench
+gets policies with natural failures; see the README's recipe.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.atomic import atomic_directory
+from plugins.policies.checkpoints import CheckpointInfo, make_config, policy_type
+from plugins.policies.demos import record_demos
+from plugins.policies.features import ObsMode
+
+#: Called as ``progress(stage, done, total, loss)``; stage is ``"demos"`` or ``"train"`` (loss None for demos).
+TrainProgress = Callable[[str, int, int, "float | None"], None]
+GRAD_CLIP_NORM = 10.0
+
+
+def train_policy(policy_id: str, env_id: str, out: str | Path, *, demos: int = 50, steps: int = 2000,
+                 batch_size: int = 32, seed: int = 0, obs_mode: ObsMode = "state",
+                 overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None) -> CheckpointInfo:
+    """Record demonstrations, train ``policy_id`` (``lerobot-act`` or ``lerobot-diffusion``) and save it at ``out``.
+
+    ``overrides`` set LeRobot config fields (``dim_model``, ``down_dims``,
+    ``chunk_size``, ...). ``out`` must not exist.
+    """
+    import torch
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    out = Path(out)
+    if out.exists():
+        raise FileExistsError(f"{out}: already exists; choose a new checkpoint folder")
+    if steps < 1 or batch_size < 1:
+        raise ValueError(f"steps and batch_size must be >= 1, got {steps} and {batch_size}")
+    policy_type(policy_id)
+    report = progress or (lambda *args: None)
+    overrides = dict(overrides or {})
+    with atomic_directory(out) as stage:
+        summary = record_demos(env_id, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
+                               progress=lambda done: report("demos", done, demos, None))
+        _seed_everything(seed)
+        probe = LeRobotDataset(env_id.replace(":", "/"), root=summary.root)
+        config = make_config(policy_id, probe.meta.features, **overrides)
+        dataset = LeRobotDataset(env_id.replace(":", "/"), root=summary.root,
+                                 delta_timestamps=resolve_delta_timestamps(config, probe.meta))
+        policy = get_policy_class(config.type)(config)
+        preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
+        optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
+        loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=False,
+                                             generator=torch.Generator().manual_seed(seed))
+        policy.train()
+        loss_value, step = float("nan"), 0
+        while step < steps:
+            for batch in loader:
+                loss, _ = policy.forward(preprocess(batch))
+                optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), GRAD_CLIP_NORM)
+                optimizer.step()
+                step += 1
+                loss_value = float(loss.detach())
+                report("train", step, steps, loss_value)
+                if step == steps:
+                    break
+        if not np.isfinite(loss_value):
+            raise FloatingPointError(f"{policy_id} on {env_id}: training loss became {loss_value} at step {step}")
+        policy.eval()
+        policy.save_pretrained(stage)
+        preprocess.save_pretrained(stage)
+        postprocess.save_pretrained(stage)
+        info = CheckpointInfo(policy_id, env_id, obs_mode, summary.episodes, summary.frames, steps, batch_size,
+                              seed, loss_value, overrides)
+        info.write(stage)
+    return info
+
+
+def _seed_everything(seed: int) -> None:
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)

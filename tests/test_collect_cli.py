@@ -1,0 +1,100 @@
+"""`failbench collect`: parallel collection into a store, resume after kill -9, errors, and the Ray executor."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.collect.collector import PolicyRef, collect, plan
+from harness.data import RolloutStore
+from plugins.policies.training import train_policy
+from tests.helpers import TINY_ACT
+
+ENV = "pybullet:pick_cube"
+FAILBENCH = [str(Path(sys.executable).with_name("failbench"))]
+
+
+def _collect_command(out: Path, *args: str) -> list[str]:
+    return [*FAILBENCH, "collect", "--env", ENV, "--out", str(out), *args]
+
+
+def _run(command: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "COLUMNS": "200"})
+
+
+def test_collect_act_checkpoint_with_injections(tmp_path):
+    checkpoint = tmp_path / "act"
+    train_policy("lerobot-act", ENV, checkpoint, demos=2, steps=2, batch_size=8, overrides=TINY_ACT)
+    out = tmp_path / "store"
+    done = _run(_collect_command(out, "--policy", f"lerobot-act:{checkpoint}", "--episodes", "2",
+                                 "--inject", "none,freeze:onset=3", "--workers", "2"))
+    assert done.returncode == 0, done.stderr + done.stdout
+    assert "4 written now" in done.stdout and "0 errored" in done.stdout
+    rollouts = RolloutStore(out).read()
+    assert sorted(r.episode_id for r in rollouts) == sorted(
+        f"{ENV}/lerobot-act:act/{mode}/seed-{seed}" for mode in ("none", "freeze:onset=3") for seed in (0, 1))
+    for rollout in rollouts:
+        assert rollout.policy == "lerobot-act:act" and rollout.exec_horizon == 5
+        assert rollout.state_emb.shape == (rollout.length, 32) and rollout.obs_state.shape == (rollout.length, 35)
+        assert rollout.sampled_chunks is None and rollout.meta["checkpoint"] == str(checkpoint)
+    frozen = rollouts.filter(failure_mode="freeze")
+    assert len(frozen) == 2 and all(r.failure_onset == 3 for r in frozen)
+
+
+def test_kill_9_then_resume_gives_every_episode_once(tmp_path):
+    out = tmp_path / "store"
+    command = _collect_command(out, "--policy", "scripted", "--option", "noise=0.6", "--episodes", "60",
+                               "--workers", "2")
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        episodes = out / "episodes"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(list(episodes.glob("*.parquet"))) < 5:
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)  # the orphaned workers of the killed collector
+    before = {path.name: path.stat().st_mtime_ns for path in episodes.glob("*.parquet")}
+    assert 5 <= len(before) < 60, "the collector should have been killed mid-run"
+    resumed = _run(command)
+    assert resumed.returncode == 0, resumed.stderr + resumed.stdout
+    assert f"{len(before)} already in" in resumed.stdout and f"{60 - len(before)} written now" in resumed.stdout
+    store = RolloutStore(out)
+    expected = [job.episode_id for job in plan(ENV, PolicyRef("scripted", options=(("noise", 0.6),)), episodes=60)]
+    assert sorted(info.episode_id for info in store.infos()) == sorted(expected)
+    assert all((episodes / name).stat().st_mtime_ns == mtime for name, mtime in before.items())
+    assert all(rollout.length == 50 for rollout in store.read())  # whole episodes only
+
+
+def test_errors_are_summarised_and_nothing_is_stored(tmp_path):
+    out = tmp_path / "store"
+    done = _run(_collect_command(out, "--policy", "lerobot-act", "--option", "checkpoint=\"/nonexistent\"",
+                                 "--episodes", "2", "--workers", "1"))
+    assert done.returncode == 1
+    assert "2 of 2 episodes errored (2 exception)" in done.stdout and "nonexistent" in done.stdout
+    assert len(RolloutStore(out)) == 0
+
+
+def test_ray_executor_matches_local_workers(tmp_path):
+    ray = pytest.importorskip("ray")
+    policy = PolicyRef("scripted", options=(("noise", 0.2),))
+    local = collect(ENV, policy, tmp_path / "local", episodes=3, inject=["none", "knock"], workers=2)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = collect(ENV, policy, tmp_path / "ray", episodes=3, inject=["none", "knock"], workers=2,
+                         executor="ray")
+    finally:
+        ray.shutdown()
+    assert remote.errors.errored == 0 and remote.written == local.written == 6
+    for a, b in zip(RolloutStore(tmp_path / "local").read(), RolloutStore(tmp_path / "ray").read()):
+        assert a.episode_id == b.episode_id and np.array_equal(a.actions, b.actions)
+        assert np.array_equal(a.state_emb, b.state_emb) and a.failure_mode == b.failure_mode

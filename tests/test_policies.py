@@ -1,0 +1,138 @@
+"""Policy plugins: tiny ACT and Diffusion trained offline on a few demos, their embeddings and chunks; scripted."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import harness
+from harness.collect import EpisodeSpec, run_episode
+from harness.collect.collector import PolicyRef
+from plugins.policies.checkpoints import CheckpointInfo
+from plugins.policies.training import train_policy
+from tests.helpers import TINY_ACT, TINY_DIFFUSION
+
+ENV = "pybullet:pick_cube"
+
+
+@pytest.fixture(scope="module")
+def act_checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policies") / "act"
+    train_policy("lerobot-act", ENV, out, demos=2, steps=3, batch_size=8, overrides=TINY_ACT)
+    return out
+
+
+@pytest.fixture(scope="module")
+def diffusion_checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policies") / "diffusion"
+    train_policy("lerobot-diffusion", ENV, out, demos=2, steps=3, batch_size=8, overrides=TINY_DIFFUSION)
+    return out
+
+
+def _episode(policy: PolicyRef, seed: int = 1):
+    result = run_episode(EpisodeSpec(ENV, seed, policy=policy))
+    assert not result.errored, result.error
+    return result
+
+
+def test_training_writes_a_loadable_checkpoint_with_its_demos(act_checkpoint):
+    info = CheckpointInfo.read(act_checkpoint)
+    assert (info.policy, info.env, info.demos, info.steps) == ("lerobot-act", ENV, 2, 3)
+    assert np.isfinite(info.final_loss) and info.demo_frames > 10
+    assert (act_checkpoint / "model.safetensors").exists()
+    config = json.loads((act_checkpoint / "config.json").read_text())
+    assert config["type"] == "act" and config["dim_model"] == 32 and config["chunk_size"] == 10
+    dataset = json.loads((act_checkpoint / "demos" / "meta" / "info.json").read_text())
+    assert dataset["codebase_version"] == "v3.0" and dataset["total_episodes"] == 2
+    assert set(dataset["features"]) >= {"observation.state", "observation.environment_state", "action"}
+
+
+def test_training_refuses_an_existing_folder_and_unknown_fields(act_checkpoint, tmp_path):
+    with pytest.raises(FileExistsError, match="already exists"):
+        train_policy("lerobot-act", ENV, act_checkpoint, demos=1, steps=1)
+    with pytest.raises(ValueError, match="unknown config field.*dim_modle"):
+        train_policy("lerobot-act", ENV, tmp_path / "x", demos=1, steps=1, overrides={"dim_modle": 8})
+    assert not (tmp_path / "x").exists()
+
+
+def test_act_records_per_call_embeddings_spread_over_steps(act_checkpoint):
+    result = _episode(PolicyRef("lerobot-act", str(act_checkpoint)))
+    h, T = result.exec_horizon, result.length
+    assert h == 5 and T > h
+    records = result.records
+    assert records["state_emb"].shape == (T, 32) and records["action_emb"].shape == (T, 32)
+    assert "sampled_chunks" not in records
+    assert np.array_equal(records["latent"], records["action_emb"])
+    assert all(np.isfinite(values).all() for values in records.values())
+    calls = records["state_emb"][::h]
+    assert np.array_equal(records["state_emb"][:h], np.repeat(calls[:1], h, axis=0))  # held over a call
+    assert not np.allclose(calls[0], calls[1])  # a new observation at the next call
+    assert not np.allclose(records["action_emb"][0], records["action_emb"][1])  # one feature per chunk position
+
+
+def test_act_is_deterministic_and_checks_the_env(act_checkpoint):
+    policy = PolicyRef("lerobot-act", str(act_checkpoint))
+    assert np.array_equal(_episode(policy).actions, _episode(policy).actions)
+    with pytest.raises(ValueError, match="observation.environment_state.*expects shape"):
+        harness.make_policy("lerobot-act", checkpoint=act_checkpoint, env=harness.make_env("pybullet:stack_cube"))
+    with pytest.raises(ValueError, match="is a lerobot-act checkpoint, not lerobot-diffusion"):
+        harness.make_policy("lerobot-diffusion", checkpoint=act_checkpoint)
+
+
+def test_diffusion_samples_chunks_per_call(diffusion_checkpoint):
+    result = _episode(PolicyRef("lerobot-diffusion", str(diffusion_checkpoint), (("samples", 4),)))
+    h, T = result.exec_horizon, result.length
+    chunks = result.records["sampled_chunks"]
+    assert h == 4 and chunks.shape == (T, 4, 7, 4)  # H = horizon - n_obs_steps + 1
+    assert result.records["action_emb"].shape == (T, 16)  # down_dims[0]
+    assert result.records["state_emb"].shape == (T, 2 * (25 + 10))  # global_cond: 2 observation steps
+    assert all(np.isfinite(values).all() for values in result.records.values())
+    for start in range(0, T, h):
+        end = min(start + h, T)
+        assert (chunks[start:end] == chunks[start]).all()
+        assert np.array_equal(result.actions[start:end], chunks[start, 0, :end - start])
+    assert not np.array_equal(chunks[0], chunks[h])
+    assert chunks[0].std(axis=0).mean() > 0  # N distinct samples
+    again = _episode(PolicyRef("lerobot-diffusion", str(diffusion_checkpoint), (("samples", 4),)))
+    assert np.array_equal(result.actions, again.actions)  # noise seeded by the episode seed
+    other = _episode(PolicyRef("lerobot-diffusion", str(diffusion_checkpoint), (("samples", 4),)), seed=2)
+    assert not np.array_equal(result.records["sampled_chunks"][0], other.records["sampled_chunks"][0])
+
+
+def test_scripted_without_noise_is_the_expert_and_noise_is_seeded():
+    expert = run_episode(EpisodeSpec(ENV, 4))
+    clean = _episode(PolicyRef("scripted"), seed=4)
+    assert np.array_equal(clean.actions, expert.actions)
+    assert np.array_equal(clean.records["action_emb"], clean.actions)
+    noisy = _episode(PolicyRef("scripted", options=(("noise", 0.3),)), seed=4)
+    assert not np.array_equal(noisy.actions[0], expert.actions[0])
+    assert np.abs(noisy.actions).max() <= 1.0
+    assert np.array_equal(noisy.actions, _episode(PolicyRef("scripted", options=(("noise", 0.3),)), seed=4).actions)
+
+
+def test_scripted_identity_encoder_units():
+    result = _episode(PolicyRef("scripted"), seed=0)
+    state = result.records["state_emb"]
+    obs = np.concatenate([result.observations["state"], result.observations["env_state"]], axis=1)
+    assert state.shape == obs.shape and result.exec_horizon == 1
+    assert np.allclose(state[:, 21:25], obs[:, 21:25])  # the TCP quaternion is kept as is
+    assert np.allclose(state[:, 18:21], (obs[:, 18:21] - [0.615, 0, 0]) / 0.2, atol=1e-6)  # TCP position
+    assert np.abs(state).max() < 5
+
+
+@pytest.mark.parametrize("policy_id, overrides, state_dim", [("lerobot-act", TINY_ACT, 32),
+                                                              ("lerobot-diffusion", TINY_DIFFUSION, 64)])
+def test_image_policies_train_and_act_on_rendered_observations(tmp_path, policy_id, overrides, state_dim):
+    train_policy(policy_id, ENV, tmp_path / "ckpt", demos=1, steps=2, batch_size=4, obs_mode="rgb",
+                 overrides=overrides)
+    config = json.loads((tmp_path / "ckpt" / "config.json").read_text())
+    assert "observation.image" in config["input_features"]
+    assert "observation.environment_state" not in config["input_features"]
+    options = (("samples", 2),) if policy_id == "lerobot-diffusion" else ()
+    result = run_episode(EpisodeSpec(ENV, 0, policy=PolicyRef(policy_id, str(tmp_path / "ckpt"), options),
+                                     env_options={"obs_mode": "rgb"}, max_steps=12))
+    assert not result.errored, result.error
+    assert result.records["state_emb"].shape == (12, state_dim)  # ACT: pooled encoder; Diffusion: rgb_encoder
+    assert all(np.isfinite(values).all() for values in result.records.values())

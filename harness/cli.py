@@ -119,11 +119,12 @@ def import_lerobot_command(
     console.print(f"imported {len(new)} episode(s) into {out} ({len(rollouts) - len(new)} already there)")
 
 
-def _parse_mapping(item: str, option: str = "--feature", *, json_values: bool = False) -> tuple[str, Any]:
+def _parse_mapping(item: str, option: str = "--feature", *, form: str = "FIELD=FEATURE",
+                   json_values: bool = False) -> tuple[str, Any]:
     """``KEY=VALUE`` of a repeatable option; with ``json_values`` the value is parsed as JSON when it is JSON."""
     key, separator, value = item.partition("=")
     if not separator or not key or not value:
-        raise typer.BadParameter(f"expected KEY=VALUE, got {item!r}", param_hint=option)
+        raise typer.BadParameter(f"expected {form}, got {item!r}", param_hint=option)
     if json_values:
         try:
             return key, json.loads(value)
@@ -170,17 +171,21 @@ def train_policy_command(
 
     from plugins.policies.training import train_policy
 
-    overrides = dict(_parse_mapping(item, "--set", json_values=True) for item in config or [])
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[loss]}"),
-                  TimeElapsedColumn(), console=console) as bar:
+    overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[loss]}"), TimeElapsedColumn(), console=console) as bar:
         tasks = {"demos": bar.add_task("recording demos", total=demos, loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}
 
         def report(stage: str, done: int, total: int, loss: float | None) -> None:
             bar.update(tasks[stage], completed=done, total=total, loss="" if loss is None else f"loss {loss:.4f}")
 
-        info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
-                            obs_mode=obs_mode, overrides=overrides, progress=report)
+        try:
+            info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
+                                obs_mode=obs_mode, overrides=overrides, progress=report)
+        except ValueError as error:
+            console.print(f"[red]error:[/red] {error}")
+            raise typer.Exit(2) from None
     console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {env} for {info.steps} "
                   f"steps, final loss {info.final_loss:.4f} -> {out}")
 
@@ -206,14 +211,16 @@ def collect_command(
     timeout: Annotated[float, typer.Option(help="Seconds per episode before its worker is killed.")] = 300.0,
 ) -> None:
     """Collect rollouts in parallel into a store; rerun the same command to resume (no duplicates, no gaps)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from rich.markup import escape
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from harness.collect.collector import PolicyRef, collect
 
-    options = dict(_parse_mapping(item, "--option", json_values=True) for item in option or [])
-    ref = PolicyRef.parse(policy, options, name=name)
+    options = dict(_parse_mapping(item, "--option", form="KEY=VALUE", json_values=True) for item in option or [])
+    try:
+        ref = PolicyRef.parse(policy, options, name=name)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="--policy") from None
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task(escape(f"{ref.name} on {env}"), total=None, rate="")
@@ -224,9 +231,13 @@ def collect_command(
             bar.update(task, completed=state.done, total=state.total,
                        rate=f"{rate} {state.steps_per_s:.0f} steps/s{errors}")
 
-        summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
-                          executor=executor, address=address, timeout_s=timeout, env_options={"obs_mode": obs_mode},
-                          progress=report)
+        try:
+            summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
+                              executor=executor, address=address, timeout_s=timeout,
+                              env_options={"obs_mode": obs_mode}, progress=report)
+        except ValueError as error:
+            console.print(f"[red]error:[/red] {escape(str(error))}")
+            raise typer.Exit(2) from None
     console.print(escape(str(summary)))
     if summary.errors.errored:
         raise typer.Exit(code=1)
@@ -337,28 +348,33 @@ def dashboard_command(
 
 @app.command()
 def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("runs/demo")) -> None:
-    """The quickstart: synthetic rollouts -> store -> LeRobot dataset -> back; Tri-Info signals and figures."""
+    """The quickstart: train a tiny ACT, collect rollouts, run a mini matrix, publish a leaderboard page."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from harness.demo import run_demo
 
-    result = run_demo(out, progress=_progress)
-    inspect(result.store)
-    list_plugins(None)
-    verdict = "[green]identical[/green]" if result.round_trip_ok else "[red]DIFFERENT[/red]"
-    table = Table(title="tri-info, in-domain (train / calibration / test = 50 / 25 / 25%, alpha = 0.1)",
-                  title_justify="left")
-    for column in ("policy", "test", "AUC [95% CI]", "BA@0.5", "BA@1.0", "TPR", "TNR", "det. time", "diagnosis"):
-        table.add_column(column)
-    for row in result.evaluations:
-        low, high = row["auc_ci"]
-        table.add_row(str(row["policy"]), str(row["test episodes"]), f"{row['auc']:.2f} [{low:.2f}, {high:.2f}]",
-                      f"{row['ba_vs_progress']['0.5']:.2f}", f"{row['ba_vs_progress']['1.0']:.2f}",
-                      f"{row['tpr']:.2f}", f"{row['tnr']:.2f}", f"{row['detection_time']:.2f}",
-                      f"{row['diagnosis accuracy']:.0%}")
+    with Progress(TextColumn("{task.description:<24}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=console) as bar:
+        stages: dict[str, Any] = {}
+
+        def report(stage: str, done: int, total: int | None) -> None:
+            if stage not in stages:
+                stages[stage] = bar.add_task(stage, total=total)
+            bar.update(stages[stage], completed=done, total=total)
+
+        result = run_demo(out, progress=report)
+    table = Table(title="AUC (quickstart: seed 0)", title_justify="left")
+    for column in ("detector", *result.auc.columns):
+        table.add_column(str(column))
+    for detector, row in result.auc.iterrows():
+        table.add_row(str(detector), *map(str, row.tolist()))
     console.print(table)
-    figures = "\n".join(f"  {path}" for path in result.figures)
-    console.print(f"store: {result.store} ({result.episodes} episodes, {result.appended} written this run)\n"
-                  f"LeRobot dataset: {result.lerobot_dataset}\nround trip store -> LeRobot -> store: {verdict}\n"
-                  f"figures:\n{figures}")
+    collected = "\n".join(f"  {name}: {summary}" for name, summary in result.collected.items())
+    verdict = "[green]identical[/green]" if result.round_trip_ok else "[red]DIFFERENT[/red]"
+    cells = ", ".join(f"{n} {status}" for status, n in sorted(result.cells.items()))
+    console.print(f"policy checkpoint: {result.checkpoint}\nstore: {result.store}\n{collected}\n"
+                  f"round trip store -> LeRobot -> store: {verdict}\nmatrix cells: {cells} -> {result.run_dir}\n"
+                  f"dashboards: {result.gallery}\n[bold]leaderboard: {result.leaderboard.resolve().as_uri()}[/bold]")
     if not result.round_trip_ok:
         raise typer.Exit(code=1)
 

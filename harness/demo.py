@@ -1,128 +1,149 @@
-"""The quickstart behind `failbench demo` (the README's main command).
+"""The quickstart behind `failbench demo` (the README's main command): the whole benchmark, in miniature.
 
-For now it runs the longest path that works end to end without simulators:
-synthetic rollouts from two sources are appended to a RolloutStore (resuming
-if the store already holds some), summarised, exported to a LeRobotDataset
-v3.0, imported back, and checked to be identical. Then the Tri-Info signals
-are computed per source on a VAE projection fitted to that source, z-scored
-with the source's statistics, and plotted: the pooled correlation of the
-eight metrics and the triplet's traces for successes against failures.
-Finally an in-domain mini-evaluation: per source, a seeded stratified split
-into train / calibration / test, the ``tri-info`` detector (PCA projection,
-hidden 32, for speed), the functional conformal threshold at α = 0.1, and
-the shared metrics (AUC, balanced accuracy versus progress, first-alarm
-statistics, diagnosis accuracy on the labelled modes).
-Later capabilities extend it with real policies, simulators and a leaderboard.
+On PyBullet's pick-cube task it
+
+1. trains a tiny LeRobot ACT from scripted demonstrations (``train-policy``),
+2. collects rollouts of that ACT and of the scripted expert at two action-noise
+   levels, with natural failures plus injected freeze, drift and drop (``collect``),
+3. checks the LeRobot round trip of the ACT rollouts (store → LeRobotDataset v3.0 → store),
+4. runs a mini protocol matrix, ``tri-info`` plus three baselines under an
+   in-domain protocol and a cross-model one (trained on the less noisy expert,
+   tested on the noisier one) (``run``); the ACT, which fails every episode at
+   this training budget, has no successes to calibrate or score on,
+5. writes the report and publishes a leaderboard page, with a gallery of
+   diagnosed rollouts (``report``, ``publish``, ``dashboard``).
+
+Every stage resumes: a second run finds the checkpoint, the stored episodes
+and the finished cells and redoes nothing but the report. The sizes are
+chosen to finish in a few minutes on two cores; the matrix written to
+``OUT/matrix.toml`` is a starting point for real runs.
 """
 
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any
 
-import numpy as np
+import pandas as pd
 
-from harness import make_detector
-from harness.data import STEP_FIELDS, RolloutSet, RolloutStore
-from harness.data.lerobot_format import export_lerobot, import_lerobot
-from harness.data.summary import SourceSummary, summarize
-from harness.data.synthetic import make_synthetic_rollouts
-from harness.eval import evaluate
-from harness.info import METRICS, TRIPLET, metric_correlation, per_policy_normalised_metrics
-from harness.plots import plot_balanced_accuracy, plot_metric_correlation, plot_signal_traces
+ENV = "pybullet:pick_cube"
+TINY_ACT = {"dim_model": 64, "dim_feedforward": 256, "n_heads": 4, "n_encoder_layers": 2, "n_decoder_layers": 1,
+            "chunk_size": 10, "n_action_steps": 5}
+DEMOS, TRAIN_STEPS = 20, 600
+INJECTIONS = ("none", "freeze", "drift:magnitude=0.3", "drop")
+#: (policy key, episodes per injection mode, injection modes): about 60% and 35% success for the scripted
+#: expert with action noise 0.1 and 0.2; the tiny ACT is undertrained at this budget and fails every episode
+#: (it is collected to show a learned policy's embeddings and the LeRobot round trip).
+COLLECTIONS = (("scripted-0.1", 20, INJECTIONS), ("scripted-0.2", 15, INJECTIONS), ("act", 15, ("none", "freeze")))
 
-_Item = TypeVar("_Item")
-Progress = Callable[[Iterable[_Item], str], Iterable[_Item]]
+MATRIX = """# The quickstart's protocol matrix (written by `failbench demo`); edit it and run `failbench run`.
+name = "quickstart"
+seeds = [0]
+alphas = [0.2, 0.3]
+
+[stores]
+main = "store"
+
+[[protocols]]
+name = "in-domain (scripted)"
+kind = "in-domain"
+store = "main"
+source = {{ policy = "{scripted}" }}
+
+[[protocols]]
+name = "scripted 0.1 -> 0.2"
+kind = "cross-model"
+store = "main"
+source = {{ policy = "{scripted}" }}
+target = {{ policy = "{noisier}" }}
+
+[[detectors]]
+id = "tri-info"
+params = {{ projection = "pca", window = 20, hidden_size = 32, epochs = 30 }}
+
+[[detectors]]
+id = "var"
+params = {{ window = 20, hidden_size = 32, epochs = 30 }}
+
+[[detectors]]
+id = "safe-mlp"
+params = {{ epochs = 30 }}
+
+[[detectors]]
+id = "fail-detect"
+"""
+
+#: ``stage(name, done, total)``: called as each stage advances (total None while unknown).
+StageProgress = Callable[[str, int, "int | None"], None]
+
+
+def _quiet(stage: str, done: int, total: int | None) -> None:
+    return None
 
 
 @dataclass(frozen=True)
 class DemoResult:
+    out: Path
+    checkpoint: Path
     store: Path
-    lerobot_dataset: Path
-    episodes: int
-    appended: int
-    summaries: list[SourceSummary]
+    collected: dict[str, Any]
     round_trip_ok: bool
-    figures: list[Path]
-    evaluations: list[dict[str, object]]
+    run_dir: Path
+    cells: dict[str, int]
+    auc: pd.DataFrame
+    leaderboard: Path
+    gallery: Path
 
 
-def _quiet(items: Iterable[_Item], description: str) -> Iterable[_Item]:
-    return items
+def run_demo(out: str | Path, *, seed: int = 0, progress: StageProgress = _quiet) -> DemoResult:
+    """Train, collect, run, report and publish under ``out``; safe to run again (every stage resumes)."""
+    from harness.collect.collector import PolicyRef, collect
+    from harness.data import RolloutStore
+    from harness.leaderboard import publish
+    from harness.protocols import load_matrix, run_matrix
+    from harness.report.dashboard import write_gallery
 
-
-def run_demo(out: str | Path, *, episodes_per_source: int = 80, seed: int = 0,
-             progress: Progress = _quiet) -> DemoResult:
-    """Build, export and re-import a small store under ``out``; safe to run again (it resumes)."""
     out = Path(out)
+    checkpoint = out / "checkpoints" / "act-pick"
+    if not checkpoint.exists():
+        from plugins.policies.training import train_policy
+
+        train_policy("lerobot-act", ENV, checkpoint, demos=DEMOS, steps=TRAIN_STEPS, seed=seed, overrides=TINY_ACT,
+                     progress=lambda stage, done, total, loss: progress(f"ACT: {stage}", done, total))
     store = RolloutStore(out / "store", create=True)
-    sources = [
-        make_synthetic_rollouts(episodes_per_source, seed=seed, policy="synthetic-smooth", domain="sim/synthetic",
-                                failure_rate=0.3, id_prefix="smooth"),
-        make_synthetic_rollouts(episodes_per_source, seed=seed + 1, policy="synthetic-jerky", domain="real",
-                                failure_rate=0.5, action_emb_dim=8, id_prefix="jerky"),
-    ]
-    pending = [rollout for source in sources for rollout in source if rollout.episode_id not in store]
-    for rollout in progress(pending, "writing rollouts"):
-        store.append(rollout)
-    stored = store.read()
-    dataset_dir = out / "lerobot" / "synthetic-smooth"
-    shutil.rmtree(dataset_dir, ignore_errors=True)
-    smooth = stored.filter(policy="synthetic-smooth")
-    export_lerobot(smooth, dataset_dir, repo_id="failbench/synthetic-smooth",
-                   progress=lambda items: progress(items, "exporting to LeRobot"))
-    imported = import_lerobot(dataset_dir, progress=lambda items: progress(items, "importing from LeRobot"))
-    figures = plot_signals(stored, out / "figures", seed=seed, progress=progress)
-    evaluations = evaluate_in_domain(stored, seed=seed, progress=progress)
-    figures.append(plot_balanced_accuracy(evaluations, out / "figures" / "ba_vs_progress.png"))
-    return DemoResult(store=store.path, lerobot_dataset=dataset_dir, episodes=len(stored), appended=len(pending),
-                      summaries=summarize(stored), round_trip_ok=same_rollouts(smooth, imported), figures=figures,
-                      evaluations=evaluations)
+    policies = {"scripted-0.1": PolicyRef("scripted", options=(("noise", 0.1),)),
+                "scripted-0.2": PolicyRef("scripted", options=(("noise", 0.2),)),
+                "act": PolicyRef("lerobot-act", str(checkpoint.resolve()))}
+    collected = {}
+    for key, episodes, modes in COLLECTIONS:
+        policy = policies[key]
+        collected[policy.name] = collect(ENV, policy, store, episodes=episodes, inject=modes, seed=seed, workers=2,
+                                         progress=lambda p, key=key: progress(f"collect {key}", p.done, p.total))
+    round_trip_ok = _lerobot_round_trip(store, policies["act"].name, out / "lerobot")
+    matrix_path = out / "matrix.toml"
+    matrix_path.write_text(MATRIX.format(scripted=policies["scripted-0.1"].name,
+                                         noisier=policies["scripted-0.2"].name))
+    run_dir = out / "run"
+    summary = run_matrix(load_matrix(matrix_path), run_dir, workers=2,
+                         progress=lambda done, total, result: progress("matrix cells", done, total))
+    progress("report and leaderboard", 0, None)
+    published = publish(run_dir, out / "leaderboard", name="quickstart")
+    gallery, _ = write_gallery(run_dir, out / "leaderboard" / "dashboards", count=6, detector="tri-info",
+                               protocol="scripted 0.1 -> 0.2", seed=seed)
+    counts = {**summary.counts, "already finished": summary.skipped}
+    return DemoResult(out, checkpoint, store.path, collected, round_trip_ok, run_dir, counts,
+                      published.views.auc(), out / "leaderboard" / "index.html", gallery)
 
 
-def evaluate_in_domain(rollouts: RolloutSet, *, seed: int = 0, alpha: float = 0.1,
-                       progress: Progress = _quiet) -> list[dict[str, object]]:
-    """Per policy: split, fit tri-info, calibrate the conformal threshold on calibration successes, evaluate."""
-    rows = []
-    for policy in progress(sorted({info.policy for info in rollouts.infos}), "tri-info, in-domain"):
-        train, calibration, test = rollouts.filter(policy=policy).load().split((0.5, 0.25, 0.25), seed=seed)
-        detector = make_detector("tri-info", projection="pca", hidden_size=32, epochs=30)
-        detector.fit(train, seed=seed).calibrate(calibration, alpha=alpha)
-        result = evaluate(detector.score(test), test.labels(), detector.cp_, seed=seed)
-        failures = test.failures()
-        diagnoses = detector.diagnose(failures)
-        accuracy = float(np.mean([d.mode == r.failure_mode for d, r in zip(diagnoses, failures)]))
-        rows.append({"policy": policy, "test episodes": len(test), **result.as_dict(),
-                     "diagnosis accuracy": accuracy})
-    return rows
+def _lerobot_round_trip(store: Any, policy: str, folder: Path) -> bool:
+    """Export one policy's rollouts as a LeRobotDataset v3.0, import it back, compare."""
+    from harness.data import same_rollouts
+    from harness.data.lerobot_format import export_lerobot, import_lerobot
 
-
-def plot_signals(rollouts: RolloutSet, folder: Path, *, seed: int = 0, progress: Progress = _quiet) -> list[Path]:
-    """Per policy: fit a VAE projection, compute all eight metrics, z-score them; then plot."""
-    signals, labels = per_policy_normalised_metrics(
-        rollouts, projection="vae", epochs=10, seed=seed,
-        progress=lambda policies: progress(policies, "Tri-Info signals per policy"))
-    triplet = [METRICS.index(m) for m in TRIPLET]
-    return [
-        plot_metric_correlation(metric_correlation(signals), METRICS, folder / "metric_correlation.png"),
-        plot_signal_traces([s[:, triplet] for s in signals], labels, TRIPLET,
-                           folder / "triplet_by_outcome.png"),
-    ]
-
-
-def same_rollouts(a: RolloutSet, b: RolloutSet) -> bool:
-    """Whether two sets hold the same episodes with equal headers and float32-equal arrays."""
-    if a.episode_ids != b.episode_ids:
-        return False
-    for left, right in zip(a, b):
-        if left.info() != right.info():
-            return False
-        for name in STEP_FIELDS:
-            x, y = getattr(left, name), getattr(right, name)
-            if (x is None) != (y is None) or (x is not None and not np.array_equal(
-                    x.astype(np.float32), y.astype(np.float32))):
-                return False
-    return True
+    rollouts = store.read(policy=policy).load()
+    shutil.rmtree(folder, ignore_errors=True)
+    export_lerobot(rollouts, folder, repo_id="failbench/quickstart-act")
+    return same_rollouts(rollouts, import_lerobot(folder))

@@ -67,23 +67,6 @@ def plot_signal_traces(signals: Sequence[np.ndarray], labels: np.ndarray, metric
     return save_figure(figure, path)
 
 
-def plot_balanced_accuracy(evaluations: Sequence[dict], path: str | os.PathLike[str]) -> Path:
-    """Balanced accuracy versus progress, one line per evaluation (``label``/``policy`` and ``ba_vs_progress``)."""
-    plt = pyplot()
-    figure, axis = plt.subplots(figsize=(5, 3.4))
-    for row in evaluations:
-        curve = row["ba_vs_progress"]
-        axis.plot([float(p) for p in curve], list(curve.values()), marker="o",
-                  label=f"{row.get('label', row.get('policy'))} (AUC {row['auc']:.2f})")
-    axis.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
-    axis.set_xlabel("progress (normalised time)")
-    axis.set_ylabel("balanced accuracy")
-    axis.set_ylim(0.3, 1.02)
-    axis.legend(fontsize=8)
-    figure.tight_layout()
-    return save_figure(figure, path)
-
-
 def save_figure(figure, path: str | os.PathLike[str]) -> Path:
     """Write ``figure`` as a PNG atomically (parents created) and close it."""
     path = Path(path)

@@ -84,12 +84,18 @@ def test_errors_are_reported_without_a_traceback(tmp_path):
 
 
 def test_demo_runs_end_to_end_and_resumes(tmp_path):
-    first = _script("demo", "--out", str(tmp_path / "demo"), timeout=1200)
+    out = tmp_path / "demo"
+    first = _script("demo", "--out", str(out), timeout=1200)
     assert first.returncode == 0, first.stdout + first.stderr
     assert "round trip store -> LeRobot -> store: identical" in first.stdout
-    assert "160 episodes, 160 written this run" in first.stdout
-    assert "tri-info, in-domain" in first.stdout and "synthetic-jerky" in first.stdout
-    for figure in ("metric_correlation.png", "triplet_by_outcome.png", "ba_vs_progress.png"):
-        assert (tmp_path / "demo" / "figures" / figure).stat().st_size > 10_000
-    second = _script("demo", "--out", str(tmp_path / "demo"), timeout=1200)
-    assert second.returncode == 0 and "160 episodes, 0 written this run" in second.stdout
+    for written in ("80 written now", "60 written now", "30 written now"):
+        assert written in first.stdout
+    cells = first.stdout.split("matrix cells:")[1].splitlines()[0]
+    assert "0 already finished" in cells and "error" not in cells and "leaderboard: file://" in first.stdout
+    for page in ("leaderboard/index.html", "leaderboard/README.md", "leaderboard/dashboards/gallery.png",
+                 "leaderboard/report/ba_in-domain-scripted.png", "checkpoints/act-pick/config.json"):
+        assert (out / page).stat().st_size > 0, page
+    assert "tri-info" in (out / "leaderboard" / "README.md").read_text()
+    second = _script("demo", "--out", str(out), timeout=1200)
+    assert second.returncode == 0, second.stdout + second.stderr
+    assert second.stdout.count(" 0 written now") == 3 and "8 already finished" in second.stdout

@@ -9,8 +9,8 @@ import pytest
 
 from harness.data import MissingFieldError, RolloutSet, RolloutValidationError
 from harness.data.lerobot_format import SIDECAR, export_lerobot, import_lerobot
+from harness.data.rolloutset import same_rollouts
 from harness.data.synthetic import make_synthetic_rollouts
-from harness.demo import same_rollouts
 
 
 @pytest.fixture(scope="module")

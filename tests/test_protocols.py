@@ -212,3 +212,25 @@ def test_rerun_hits_the_signal_cache(workspace, tmp_path, monkeypatch):
 def test_run_rejects_unknown_executor(workspace, tmp_path):
     with pytest.raises(ValueError, match="executor must be one of"):
         run_matrix(load_matrix(workspace / "matrix.toml"), tmp_path / "x", executor="slurm")
+
+
+def test_a_single_class_test_set_is_not_applicable(workspace, tmp_path):
+    path = _write(tmp_path, f"""
+        name = "one-class"
+        seeds = [0]
+        alphas = [0.2]
+        [stores]
+        main = "{workspace / 'store'}"
+        [[protocols]]
+        name = "to-failures"
+        kind = "cross-model"
+        store = "main"
+        source = {{ policy = "a", env = "sim:pick" }}
+        target = {{ policy = "b", success = false }}
+        [[detectors]]
+        id = "var"
+        params = {{ hidden_size = 8, epochs = 1 }}
+        """)
+    summary = run_matrix(load_matrix(path), tmp_path / "run")
+    (result,) = load_results(tmp_path / "run")
+    assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"]

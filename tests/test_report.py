@@ -1,4 +1,8 @@
-"""Report, leaderboard and dashboard, end to end on one small run (synthetic rollouts with injected modes)."""
+"""Report, leaderboard and dashboard, end to end on one small run.
+
+The store holds synthetic rollouts with labelled modes and 40 real PyBullet rollouts of the noisy scripted
+expert with injected freeze, drift and drop.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from harness.cli import app
+from harness.collect.collector import PolicyRef, collect
 from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.leaderboard import publish
@@ -39,7 +44,13 @@ name = "ms-to-pb"
 kind = "sim-to-real"
 store = "main"
 source = { policy = "a", domain = "sim/maniskill" }
-target = { domain = "sim/pybullet" }
+target = { domain = "sim/pybullet", policy = "a" }
+
+[[protocols]]
+name = "pybullet-scripted"
+kind = "in-domain"
+store = "main"
+source = { policy = "scripted(noise=0.1)" }
 
 [[detectors]]
 id = "tri-info"
@@ -68,6 +79,8 @@ def run(tmp_path_factory):
     common = {"length": (40, 50), "state_emb_dim": 12, "action_emb_dim": 8, "env": "sim:pick"}
     store.extend(make_synthetic_rollouts(40, seed=0, policy="a", domain="sim/maniskill", id_prefix="a", **common))
     store.extend(make_synthetic_rollouts(24, seed=1, policy="a", domain="sim/pybullet", id_prefix="p", **common))
+    collect("pybullet:pick_cube", PolicyRef("scripted", options=(("noise", 0.1),)), store, episodes=10,
+            inject=("none", "freeze", "drift:magnitude=0.3", "drop"), workers=2)
     (root / "matrix.toml").write_text(MATRIX)
     run_matrix(load_matrix(root / "matrix.toml"), root / "run")
     return root / "run"
@@ -81,7 +94,7 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     for name in index["files"]["png"]:
         assert (tmp_path / "report" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert {"ba_id-a.png", "ba_ms-to-pb-sim-to-sim-cross-simulator.png", "sensitivity_window.png",
-            "correlation_main.png", "confusion_tri-info-window-10.png"} <= set(index["files"]["png"])
+            "correlation_main.png", "traces_main.png", "confusion_tri-info-window-10.png"} <= set(index["files"]["png"])
 
     results = [r for r in load_results(run) if r["status"] == "ok"]
     auc = report.tables["auc"].set_index(["detector", "protocol_label"])
@@ -90,7 +103,11 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     for (detector, protocol), group in expected.groupby(["detector", "protocol_label"]):
         assert auc.loc[(detector, protocol), "auc_mean"] == pytest.approx(group["auc"].mean())
         assert auc.loc[(detector, protocol), "n"] == 2
-    assert len(auc) == 5 * 2
+    assert len(auc) == 5 * 3 - 1  # stac does not apply to the scripted expert: it samples no chunks
+    status = report.tables["status"]
+    na = status[status["status"] == "n/a"]
+    assert set(zip(na["protocol"], na["detector"])) == {("pybullet-scripted", "stac")}
+    assert na["reason"].str.contains("sampled_chunks").all()
 
     window = report.tables["sensitivity_window"]
     assert set(window["window"]) == {10, 20} and set(window["detector_id"]) == {"tri-info"}
@@ -110,8 +127,9 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     accuracy = report.tables["attribution_accuracy"].set_index("detector")
     assert set(accuracy.index) == {"tri-info[window=10]", "tri-info[window=20]"}  # the single-signal GRU cannot name
     confusion = report.tables["attribution_confusion"]
-    assert set(confusion["failure_mode"]) <= {"freeze", "drift", "phantom_grasp"}
-    assert confusion.groupby("detector")["count"].sum().to_dict() == accuracy["n"].to_dict()
+    assert set(confusion["failure_mode"]) <= {"freeze", "drift", "phantom_grasp", "drop"}
+    nameable = confusion[confusion["failure_mode"] != "drop"]
+    assert nameable.groupby("detector")["count"].sum().to_dict() == accuracy["n"].to_dict()
     lead = report.tables["lead_time"]
     assert set(lead["detector"]) == {r["detector"] for r in results} and (lead["detected"].between(0, 1)).all()
     correlation = pd.read_csv(tmp_path / "report" / "correlation_main.csv", index_col=0)
@@ -135,13 +153,13 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     published = publish(run, out, name="tiny")
     board = json.loads((out / "leaderboard.json").read_text())
     assert board["name"] == "tiny" and board["version"] and len(board["config_hash"]) == 12 and board["date"]
-    assert len(board["tables"]["auc"]) == 10
+    assert len(board["tables"]["auc"]) == 14
     markdown = (out / "README.md").read_text()
     assert "## AUC (mean ± std over seeds)" in markdown and "tri-info[window=10]" in markdown
-    assert "α = 0.2" in markdown and "native rule" in markdown
-    assert pd.read_csv(out / "leaderboard.csv").shape[0] == 10
+    assert "α = 0.2" in markdown and "native rule" in markdown and "Cells not scored" in markdown
+    assert pd.read_csv(out / "leaderboard.csv").shape[0] == 14
     names = {p.relative_to(out).as_posix() for p in published.pages}
-    assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 2
+    assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 3
 
     for page in published.pages:
         text = page.read_text()

@@ -210,3 +210,18 @@ def _allot(n: int, fractions: Sequence[float]) -> list[int]:
     for i in remainder_order[: n - counts.sum()]:
         counts[i] += 1
     return counts.tolist()
+
+
+def same_rollouts(a: RolloutSet, b: RolloutSet) -> bool:
+    """Whether two sets hold the same episodes with equal headers and float32-equal arrays."""
+    if a.episode_ids != b.episode_ids:
+        return False
+    for left, right in zip(a, b):
+        if left.info() != right.info():
+            return False
+        for name in STEP_FIELDS:
+            x, y = getattr(left, name), getattr(right, name)
+            if (x is None) != (y is None) or (x is not None and not np.array_equal(
+                    x.astype(np.float32), y.astype(np.float32))):
+                return False
+    return True

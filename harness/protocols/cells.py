@@ -99,6 +99,10 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
     lookups = (cache.hits, cache.misses)
     try:
         split = protocol.split(rollouts, cell.seed)
+        outcomes = set(split.test.labels().tolist())
+        if len(outcomes) < 2:
+            raise NotApplicableError(f"n/a: the test set holds only {'failures' if outcomes == {1} else 'successes'}"
+                                     f" ({len(split.test)} episodes); AUC and balanced accuracy are undefined")
         result["sizes"] = {name: len(part) for name, part in
                            (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
         started = time.perf_counter()

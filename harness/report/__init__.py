@@ -79,8 +79,8 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
                  correlation: bool = True, seed: int = 0, progress: Progress = _quiet) -> Report:
     """Write every table as CSV and the figures as PNG into ``out`` (default ``RUN_DIR/report``).
 
-    ``correlation`` adds the heatmap of the eight metrics' pooled correlation per store (PCA projection per
-    policy, the matrix's first seed), which reads the stores' episodes.
+    ``correlation`` adds, per store, the heatmap of the eight metrics' pooled correlation and the triplet's
+    traces for successes against failures (PCA projection per policy), which reads the stores' episodes.
     """
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else run_dir / "report"
@@ -104,9 +104,9 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
                                                           out / f"confusion_{slug(detector)}.png").name)
     if correlation:
         for name, path in progress(sorted(_store_paths(report.manifest).items()), "metric correlations"):
-            written = _correlation(path, out, name, seed)
-            report.files["csv"].append(written[0])
-            report.files["png"].append(written[1])
+            csv, *figures_written = _store_signals(path, out, name, seed)
+            report.files["csv"].append(csv)
+            report.files["png"].extend(figures_written)
     atomic_write_text(out / "index.json", json.dumps({"run": str(run_dir), "hash": report.manifest.get("hash"),
                                                 "files": report.files}, indent=1))
     return report
@@ -118,18 +118,21 @@ def _store_paths(manifest: dict[str, Any]) -> dict[str, Path]:
     return {name: (Path(p) if Path(p).is_absolute() else root / p) for name, p in matrix["stores"].items()}
 
 
-def _correlation(store_path: Path, out: Path, name: str, seed: int) -> tuple[str, str]:
+def _store_signals(store_path: Path, out: Path, name: str, seed: int) -> tuple[str, str, str]:
+    """The eight metrics' correlation (CSV and heatmap) and the triplet's traces by outcome, for one store."""
     from harness.data import RolloutStore
-    from harness.info import METRICS, metric_correlation, per_policy_normalised_metrics
-    from harness.plots import plot_metric_correlation
+    from harness.info import METRICS, TRIPLET, metric_correlation, per_policy_normalised_metrics
+    from harness.plots import plot_metric_correlation, plot_signal_traces
 
-    signals, _ = per_policy_normalised_metrics(RolloutStore(store_path).read(), projection="pca", seed=seed)
+    signals, labels = per_policy_normalised_metrics(RolloutStore(store_path).read(), projection="pca", seed=seed)
     matrix = metric_correlation(signals)
     csv = out / f"correlation_{slug(name)}.csv"
     _write_csv(pd.DataFrame(matrix, index=list(METRICS), columns=list(METRICS)), csv, index=True)
-    png = plot_metric_correlation(matrix, METRICS, out / f"correlation_{slug(name)}.png",
-                                  title=f"Pooled correlation of the eight metrics: store {name!r}")
-    return csv.name, png.name
+    heatmap = plot_metric_correlation(matrix, METRICS, out / f"correlation_{slug(name)}.png",
+                                      title=f"Pooled correlation of the eight metrics: store {name!r}")
+    triplet = [METRICS.index(metric) for metric in TRIPLET]
+    traces = plot_signal_traces([s[:, triplet] for s in signals], labels, TRIPLET, out / f"traces_{slug(name)}.png")
+    return csv.name, heatmap.name, traces.name
 
 
 def _write_csv(table: pd.DataFrame, path: Path, index: bool = False) -> None:

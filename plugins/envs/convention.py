@@ -47,7 +47,7 @@ import numpy as np
 
 from plugins.envs.experts import Expert, make_expert
 from plugins.envs.geometry import POINTING_DOWN, canonical_quat
-from plugins.envs.injection import Injector, InjectionLike, parse_injections
+from plugins.envs.injection import InjectionLike, Injector, parse_injections
 from plugins.envs.randomization import Randomization, RandomizationLike, RandomizationSample
 from plugins.envs.tasks import FAMILIES, STATE_LAYOUT, TaskSpec, split_observation
 

@@ -31,7 +31,12 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from plugins.envs.geometry import (
-    quat_conjugate, quat_from_axis_angle, quat_from_matrix, quat_multiply, quat_rotate, rotation_between,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_from_matrix,
+    quat_multiply,
+    quat_rotate,
+    rotation_between,
 )
 from plugins.envs.tasks import split_observation
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 #: The gripper pointing straight down (a half turn about x): the reference hemisphere of ``tcp_quat``.
 POINTING_DOWN = np.array([0.0, 1.0, 0.0, 0.0])

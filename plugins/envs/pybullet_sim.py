@@ -24,7 +24,14 @@ from pybullet_utils.bullet_client import BulletClient
 
 from harness.contracts import EnvPlugin
 from plugins.envs.convention import (
-    CONTROL_FREQ, IMAGE_SIZE, POS_SCALE, ROT_SCALE, Control, FailbenchEnv, Simulation, make_failbench_env,
+    CONTROL_FREQ,
+    IMAGE_SIZE,
+    POS_SCALE,
+    ROT_SCALE,
+    Control,
+    FailbenchEnv,
+    Simulation,
+    make_failbench_env,
 )
 from plugins.envs.randomization import RandomizationSample
 from plugins.envs.tasks import TaskSpec, task_spec

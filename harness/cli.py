@@ -9,6 +9,7 @@ from typing import Annotated, Any, Optional, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import track
 from rich.table import Table
 
@@ -82,15 +83,16 @@ def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory
         table.add_column(column, overflow="fold")
     for s in summaries:
         modes = ", ".join(f"{mode} {n}" for mode, n in s.failure_modes.items()) or "-"
-        table.add_row(s.policy, s.env, s.domain, str(s.episodes), f"{s.success_rate:.0%}", f"{s.mean_length:.1f}",
-                      modes)
+        table.add_row(escape(s.policy), escape(s.env), escape(s.domain), str(s.episodes), f"{s.success_rate:.0%}",
+                      f"{s.mean_length:.1f}", modes)
     console.print(table)
     fields = [name for name in STEP_FIELDS if any(name in s.shapes for s in summaries)]
     dims = Table(title="per-step dimensions", title_justify="left")
     for column in ("policy", "env", *fields):
         dims.add_column(column, overflow="fold")
     for s in summaries:
-        dims.add_row(s.policy, s.env, *("x".join(map(str, s.shapes[f])) if f in s.shapes else "-" for f in fields))
+        shapes = ("x".join(map(str, s.shapes[f])) if f in s.shapes else "-" for f in fields)
+        dims.add_row(escape(s.policy), escape(s.env), *shapes)
     console.print(dims)
 
 
@@ -211,7 +213,6 @@ def collect_command(
     timeout: Annotated[float, typer.Option(help="Seconds per episode before its worker is killed.")] = 300.0,
 ) -> None:
     """Collect rollouts in parallel into a store; rerun the same command to resume (no duplicates, no gaps)."""
-    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from harness.collect.collector import PolicyRef, collect
@@ -270,8 +271,8 @@ def run_command(
 
         def report(done: int, total: int, result: dict) -> None:
             bar.update(task, completed=done, total=total,
-                       description=f"{result['protocol']} / {result['detector']} / seed {result['seed']}: "
-                                   f"{result['status']}")
+                       description=escape(f"{result['protocol']} / {result['detector']} / seed {result['seed']}: "
+                                          f"{result['status']}"))
 
         summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address,
                              progress=report)
@@ -367,7 +368,7 @@ def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs."
     for column in ("detector", *result.auc.columns):
         table.add_column(str(column))
     for detector, row in result.auc.iterrows():
-        table.add_row(str(detector), *map(str, row.tolist()))
+        table.add_row(escape(str(detector)), *map(str, row.tolist()))
     console.print(table)
     collected = "\n".join(f"  {name}: {summary}" for name, summary in result.collected.items())
     verdict = "[green]identical[/green]" if result.round_trip_ok else "[red]DIFFERENT[/red]"

@@ -178,24 +178,21 @@ def test_executors_give_the_serial_results(workspace, tmp_path, executor, reques
             pd.read_parquet(parallel / "cells" / cell / "scores.parquet")))
 
 
+def _one_cell_matrix(workspace, tmp_path, protocol: str, detector: str):
+    """A matrix of one seed and one α: ``protocol`` (name, kind, target) on policy a's sim:pick episodes."""
+    store = workspace / "store"
+    return load_matrix(_write(tmp_path, f"""name = "one-cell"\nseeds = [0]\nalphas = [0.2]
+[stores]\nmain = "{store}"
+[[protocols]]\n{protocol}\nstore = "main"\nsource = {{ policy = "a", env = "sim:pick" }}
+[[detectors]]\n{detector}
+"""))
+
+
 def test_rerun_hits_the_signal_cache(workspace, tmp_path, monkeypatch):
     monkeypatch.setenv("FAILBENCH_CACHE", str(tmp_path / "cache"))
-    path = _write(tmp_path, f"""
-        name = "cached"
-        seeds = [0]
-        alphas = [0.2]
-        [stores]
-        main = "{workspace / 'store'}"
-        [[protocols]]
-        name = "id-a"
-        kind = "in-domain"
-        store = "main"
-        source = {{ policy = "a", env = "sim:pick" }}
-        [[detectors]]
-        id = "tri-info"
-        params = {{ projection = "pca", window = 10, k = 3, hidden_size = 8, epochs = 2 }}
-        """)
-    matrix = load_matrix(path)
+    matrix = _one_cell_matrix(workspace, tmp_path, 'name = "id-a"\nkind = "in-domain"',
+                              'id = "tri-info"\nparams = { projection = "pca", window = 10, k = 3, hidden_size = 8, '
+                              'epochs = 2 }')
     run_matrix(matrix, tmp_path / "first")
     run_matrix(matrix, tmp_path / "second")
     (first,), (second,) = load_results(tmp_path / "first"), load_results(tmp_path / "second")
@@ -215,22 +212,9 @@ def test_run_rejects_unknown_executor(workspace, tmp_path):
 
 
 def test_a_single_class_test_set_is_not_applicable(workspace, tmp_path):
-    path = _write(tmp_path, f"""
-        name = "one-class"
-        seeds = [0]
-        alphas = [0.2]
-        [stores]
-        main = "{workspace / 'store'}"
-        [[protocols]]
-        name = "to-failures"
-        kind = "cross-model"
-        store = "main"
-        source = {{ policy = "a", env = "sim:pick" }}
-        target = {{ policy = "b", success = false }}
-        [[detectors]]
-        id = "var"
-        params = {{ hidden_size = 8, epochs = 1 }}
-        """)
-    summary = run_matrix(load_matrix(path), tmp_path / "run")
+    matrix = _one_cell_matrix(workspace, tmp_path,
+                              'name = "to-failures"\nkind = "cross-model"\ntarget = { policy = "b", success = false }',
+                              'id = "var"\nparams = { hidden_size = 8, epochs = 1 }')
+    summary = run_matrix(matrix, tmp_path / "run")
     (result,) = load_results(tmp_path / "run")
     assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"]

@@ -6,6 +6,8 @@ VENV := .venv
 export HF_HUB_OFFLINE := 1
 export HF_HOME := $(CURDIR)/.cache/huggingface
 export MS_SKIP_ASSET_DOWNLOAD_PROMPT := 1
+# MuJoCo (ALOHA tasks) renders headless through Mesa's EGL.
+export MUJOCO_GL := egl
 
 .PHONY: setup demo test test-slow bench
 

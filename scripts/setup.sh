@@ -23,12 +23,17 @@ mesa_ok() {
     [[ -n "$major" && "$major" -ge $MESA_MIN_MAJOR ]] && dpkg-query -W libvulkan1 >/dev/null 2>&1
 }
 
+egl_ok() {
+    # MuJoCo (the ALOHA tasks) renders headless with MUJOCO_GL=egl through Mesa's EGL.
+    dpkg-query -W libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null 2>&1
+}
+
 ensure_apt_packages() {
-    if mesa_ok && command -v chromium >/dev/null; then
+    if mesa_ok && egl_ok && command -v chromium >/dev/null; then
         return
     fi
     if [[ $(id -u) -ne 0 ]]; then
-        echo "[setup] error: needs Mesa >= $MESA_MIN_MAJOR lavapipe (mesa-vulkan-drivers from bookworm-backports) and Debian's chromium (headless checks of the published HTML); this user cannot run apt-get, so install them as root." >&2
+        echo "[setup] error: needs Mesa >= $MESA_MIN_MAJOR lavapipe (mesa-vulkan-drivers from bookworm-backports), Mesa's EGL (libegl1 libegl-mesa0 libgl1-mesa-dri, for MuJoCo) and Debian's chromium (headless checks of the published HTML); this user cannot run apt-get, so install them as root." >&2
         exit 1
     fi
     local source=/etc/apt/sources.list.d/debian.sources
@@ -44,6 +49,10 @@ ensure_apt_packages() {
             echo "[setup] error: mesa-vulkan-drivers is at major version '$(mesa_major)', need >= $MESA_MIN_MAJOR" >&2
             exit 1
         fi
+    fi
+    if ! egl_ok; then
+        log "installing Mesa's EGL (headless MuJoCo rendering for the ALOHA tasks)"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
     fi
     if ! command -v chromium >/dev/null; then
         log "installing chromium (headless checks of published leaderboards)"

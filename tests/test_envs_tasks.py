@@ -14,7 +14,7 @@ from harness.errors import UnknownPluginError
 from harness.registry import default_registry
 from plugins.envs.tasks import FAMILIES, STATE_LAYOUT, TASKS
 
-TASK_IDS = [spec.env_id for spec in TASKS]
+TASK_IDS = [spec.env_id for spec in TASKS if spec.embodiment.name == "panda"]  # ALOHA: tests/test_envs_aloha.py
 _ENVS: dict[str, object] = {}
 
 

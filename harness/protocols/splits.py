@@ -6,8 +6,13 @@
 * ``sim-to-real``: train and calibrate on a source domain, test on a target
   domain. A simulated target is labelled "sim-to-sim (cross-simulator)".
 * ``cross-task``: train and calibrate on some tasks, test on unseen ones.
+* ``cross-embodiment``: train and calibrate on one robot's rollouts (e.g. the
+  Panda tasks of ManiSkill and PyBullet), test on another's (e.g. ALOHA), whose
+  state, actions and so embeddings have other sizes. The two sides may share
+  no environment. Detectors bound to one embedding dimensionality report
+  "n/a" with the reason; the others are scored as usual.
 
-The last three are out-of-distribution (``ood``): the runner gives their
+All but ``in-domain`` are out-of-distribution (``ood``): the runner gives their
 detectors the OOD settings (GRU hidden 32; projections fitted on the target
 policy's own rollouts). Calibration sets keep their failures; the harness
 calibrates on their successes.
@@ -20,7 +25,7 @@ from typing import Any
 
 from harness.data import RolloutSet
 
-KINDS = ("in-domain", "cross-model", "sim-to-real", "cross-task")
+KINDS = ("in-domain", "cross-model", "sim-to-real", "cross-task", "cross-embodiment")
 
 
 @dataclass(frozen=True)
@@ -85,7 +90,16 @@ class Protocol:
             if overlap:
                 raise ValueError(f"protocol {self.name!r}: source and target share {len(overlap)} episodes "
                                  f"(e.g. {sorted(overlap)[0]!r}); make the filters disjoint")
+            if self.kind == "cross-embodiment":
+                self._check_embodiments(source, test)
         return Split(train, calibration, test)
+
+    def _check_embodiments(self, source: RolloutSet, target: RolloutSet) -> None:
+        """A cross-embodiment test set must come from environments (robots) the source never ran."""
+        shared = sorted({info.env for info in source.infos} & {info.env for info in target.infos})
+        if shared:
+            raise ValueError(f"protocol {self.name!r}: a cross-embodiment protocol's source and target share the "
+                             f"environment(s) {shared}; put each robot's environments on one side only")
 
     def _side(self, rollouts: RolloutSet, filters: dict[str, Any], side: str) -> RolloutSet:
         selected = rollouts.filter(**filters)

@@ -1,5 +1,11 @@
 """The one observation and action convention of failbench environments, shared by every simulator.
 
+What follows is the convention of the Panda tasks (ManiSkill and PyBullet).
+The ALOHA tasks (:mod:`plugins.envs.aloha_sim`) run on a second *embodiment*
+(:data:`plugins.envs.tasks.EMBODIMENTS`): the same observation keys, labels
+and injections, but their own ``state`` layout, frame, camera and 14-d
+joint-position actions, described in :mod:`plugins.envs.aloha_convention`.
+
 **Frames and units.** Every position and orientation is expressed in the robot
 base frame (x forward, y left, z up, origin at the base of the Panda), in
 metres and unit quaternions ``(w, x, y, z)``, signed to lie in the hemisphere of
@@ -49,7 +55,7 @@ from plugins.envs.experts import Expert, make_expert
 from plugins.envs.geometry import POINTING_DOWN, canonical_quat
 from plugins.envs.injection import InjectionLike, Injector, parse_injections
 from plugins.envs.randomization import Randomization, RandomizationLike, RandomizationSample
-from plugins.envs.tasks import FAMILIES, STATE_LAYOUT, TaskSpec, split_observation
+from plugins.envs.tasks import FAMILIES, TaskSpec, split_observation
 
 #: Metres of TCP target offset per unit of a position action.
 POS_SCALE = 0.1
@@ -57,9 +63,8 @@ POS_SCALE = 0.1
 ROT_SCALE = 0.1
 CONTROL_FREQ = 20
 IMAGE_SIZE = 128
-Control = Literal["ee_delta_pos", "ee_delta_pose"]
+Control = Literal["ee_delta_pos", "ee_delta_pose", "joint_pos"]
 ObsMode = Literal["state", "rgb"]
-_CONTROLS = ("ee_delta_pos", "ee_delta_pose")
 _OBS_MODES = ("state", "rgb")
 
 
@@ -67,11 +72,14 @@ class Simulation(abc.ABC):
     """One simulator's scene for one task. :class:`FailbenchEnv` adds the convention, injections and limits.
 
     Poses are returned in the robot base frame (see the module docstring);
-    ``step`` receives a clipped convention action of 4 or 7 values.
+    ``step`` receives a clipped convention action of the size the task's
+    embodiment gives its control mode (4 or 7 for the Panda).
     """
 
     task: TaskSpec
     control: Control
+    #: The shape of :meth:`render`'s image.
+    image_shape: tuple[int, int, int] = (IMAGE_SIZE, IMAGE_SIZE, 3)
 
     @abc.abstractmethod
     def reset(self, seed: int, randomization: RandomizationSample) -> None:
@@ -83,7 +91,8 @@ class Simulation(abc.ABC):
 
     @abc.abstractmethod
     def robot_state(self) -> dict[str, np.ndarray]:
-        """``qpos``, ``qvel``, ``tcp_pos`` and ``tcp_quat`` (base frame)."""
+        """The entries of the embodiment's ``state`` layout, by name (Panda: ``qpos``, ``qvel``, ``tcp_pos``,
+        ``tcp_quat`` in the base frame)."""
 
     @abc.abstractmethod
     def task_state(self) -> dict[str, np.ndarray]:
@@ -107,7 +116,21 @@ class Simulation(abc.ABC):
 
     @abc.abstractmethod
     def render(self) -> np.ndarray:
-        """The camera image, ``(IMAGE_SIZE, IMAGE_SIZE, 3)`` uint8."""
+        """The camera image, :attr:`image_shape` uint8."""
+
+    def hold_action(self, action: np.ndarray) -> np.ndarray:
+        """``action`` with its motion commands replaced by ones that keep the robot where it is (grippers kept).
+
+        Under delta control (the Panda's) that is a zero motion command.
+        """
+        held = np.zeros_like(action)
+        grippers = list(self.task.embodiment.gripper_dims)
+        held[grippers] = action[grippers]
+        return held
+
+    def make_expert(self) -> Expert:
+        """A new scripted expert for this task (the family's waypoint expert of :mod:`plugins.envs.experts`)."""
+        return make_expert(self.task.family, self.control)
 
     def close(self) -> None:
         """Release the simulator."""
@@ -136,16 +159,18 @@ class FailbenchEnv(gym.Env):
         self.randomization = Randomization.coerce(randomize)
         self.injector = self._make_injector(inject)
         self.render_mode = "rgb_array"
-        self.state_layout = STATE_LAYOUT
+        embodiment = self.task.embodiment
+        self.metadata = {**self.metadata, "render_fps": embodiment.control_freq}
+        self.state_layout = embodiment.state_layout
         self.env_state_layout = FAMILIES[self.task.family].env_state
         spaces: dict[str, gym.Space] = {
             "state": _box(sum(size for _, size in self.state_layout)),
             "env_state": _box(sum(size for _, size in self.env_state_layout)),
         }
         if obs_mode == "rgb":
-            spaces["rgb"] = gym.spaces.Box(0, 255, (IMAGE_SIZE, IMAGE_SIZE, 3), np.uint8)
+            spaces["rgb"] = gym.spaces.Box(0, 255, sim.image_shape, np.uint8)
         self.observation_space = gym.spaces.Dict(spaces)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (4 if self.control == "ee_delta_pos" else 7,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (embodiment.action_size(self.control),), np.float32)
         self._seed = int(seed)
         self._t = 0
         self.reset(seed=self._seed)
@@ -202,11 +227,12 @@ class FailbenchEnv(gym.Env):
 
     # -- failbench ----------------------------------------------------------------------------
     def _make_injector(self, inject: InjectionLike) -> Injector:
-        return Injector(parse_injections(inject), rendering=self.obs_mode == "rgb", where=self.task.env_id)
+        return Injector(parse_injections(inject), rendering=self.obs_mode == "rgb", where=self.task.env_id,
+                        grippers=self.task.embodiment.gripper_dims)
 
     def make_expert(self) -> Expert:
         """A new scripted expert for this task, acting on this env's observations (privileged ``env_state``)."""
-        return make_expert(self.task.family, self.control)
+        return self.sim.make_expert()
 
     @property
     def elapsed_steps(self) -> int:
@@ -218,7 +244,8 @@ class FailbenchEnv(gym.Env):
 
     def _observe(self) -> dict[str, np.ndarray]:
         robot, task = self.sim.robot_state(), self.sim.task_state()
-        robot["tcp_quat"] = canonical_quat(robot["tcp_quat"], POINTING_DOWN)
+        if "tcp_quat" in robot:
+            robot["tcp_quat"] = canonical_quat(robot["tcp_quat"], POINTING_DOWN)
         task = {name: canonical_quat(value) if name.endswith("_quat") else value for name, value in task.items()}
         obs = {"state": _join(robot, self.state_layout), "env_state": _join(task, self.env_state_layout)}
         if self.obs_mode == "rgb":
@@ -234,9 +261,10 @@ def make_failbench_env(sim_class: type[Simulation], task: TaskSpec, *, seed: int
                        randomize: RandomizationLike = None, terminate_on_success: bool = True,
                        **sim_options: Any) -> FailbenchEnv:
     """Build ``sim_class`` for ``task`` and wrap it; shared by every simulator's :class:`EnvPlugin`."""
-    control = control or ("ee_delta_pose" if FAMILIES[task.family].rotation else "ee_delta_pos")
-    if control not in _CONTROLS:
-        raise ValueError(f"{task.env_id}: unknown control {control!r}; use one of {_CONTROLS}")
+    controls = tuple(name for name, _ in task.embodiment.controls)
+    control = control or ("ee_delta_pose" if FAMILIES[task.family].rotation else controls[0])
+    if control not in controls:
+        raise ValueError(f"{task.env_id}: unknown control {control!r}; use one of {controls}")
     if obs_mode not in _OBS_MODES:
         raise ValueError(f"{task.env_id}: unknown obs_mode {obs_mode!r}; use one of {_OBS_MODES}")
     if FAMILIES[task.family].rotation and control == "ee_delta_pos":

@@ -164,8 +164,10 @@ def _pick_up(cube: str) -> tuple[Waypoint, ...]:
 
 
 def _pick_plan() -> tuple[Waypoint, ...]:
-    return (*_pick_up("cube"), Waypoint("to_goal", lambda parts: parts["goal_pos"] + parts["tcp_pos"] - parts["cube_pos"],
-                                        CLOSED, tolerance=0.0, max_steps=10**6))
+    def to_goal(parts: Parts) -> np.ndarray:
+        return parts["goal_pos"] + parts["tcp_pos"] - parts["cube_pos"]
+
+    return (*_pick_up("cube"), Waypoint("to_goal", to_goal, CLOSED, tolerance=0.0, max_steps=10**6))
 
 
 def _stack_plan() -> tuple[Waypoint, ...]:
@@ -252,7 +254,9 @@ def _lift_peg_plan() -> tuple[Waypoint, ...]:
         axis = axis if axis[2] >= 0 else -axis
         turn = np.cross(axis, [0.0, 0.0, 1.0])
         angle = float(np.arcsin(min(np.linalg.norm(turn), 1.0)))
-        return parts["tcp_quat"] if angle < 1e-6 else quat_multiply(quat_from_axis_angle(turn, angle), parts["tcp_quat"])
+        if angle < 1e-6:
+            return parts["tcp_quat"]
+        return quat_multiply(quat_from_axis_angle(turn, angle), parts["tcp_quat"])
 
     def upright(parts: Parts) -> bool:
         return abs(_peg_axis(parts)[2]) > 0.999 and parts["peg_pos"][2] < _LIFT_HALF_LENGTH + 0.004

@@ -5,8 +5,10 @@ duration (steps) and variant; what is left out is drawn per episode from the
 injection's own random stream, so the same seed gives the same injection.
 Modes (magnitude units in brackets, defaults in :data:`DEFAULTS`):
 
-- ``freeze``: for ``duration`` steps the arm command is zeroed and the gripper
-  held (variant ``zero``), or the last action before the onset is repeated (``hold``).
+- ``freeze``: for ``duration`` steps the arm is commanded to stay where it was at
+  the onset, the gripper command held (variant ``zero``: a zero motion command
+  under delta control, the onset's joint positions under joint-position control),
+  or the last action before the onset is repeated (``hold``).
 - ``drift``: a random walk added to the motion commands, growing from the onset
   [per-step standard deviation, normalised action units].
 - ``phantom_grasp``: gripper commands are ignored, so a grasp never closes
@@ -22,6 +24,9 @@ Modes (magnitude units in brackets, defaults in :data:`DEFAULTS`):
 - ``visual_shift``: the camera image changes brightness and shifts, as after a
   lighting change and a camera bump [relative brightness change; shift = 20 px
   per unit]. Needs ``obs_mode="rgb"``.
+
+Gripper commands are the action entries the embodiment names (the last one on
+the Panda, entries 6 and 13 on ALOHA); the other entries are motion commands.
 
 An injection does not guarantee a failure: the outcome label is always the
 task's own success. The labels record what was actually applied: the
@@ -152,7 +157,8 @@ class _Active:
 class Injector:
     """Applies a set of injections to one env's actions and observations, and keeps their labels."""
 
-    def __init__(self, injections: Sequence[Injection], *, rendering: bool, where: str) -> None:
+    def __init__(self, injections: Sequence[Injection], *, rendering: bool, where: str,
+                 grippers: Sequence[int] = (-1,)) -> None:
         modes = [injection.mode for injection in injections]
         duplicated = sorted({mode for mode in modes if modes.count(mode) > 1})
         if duplicated:
@@ -160,6 +166,7 @@ class Injector:
         if "visual_shift" in modes and not rendering:
             raise ValueError(f"{where}: visual_shift alters camera images; make the env with obs_mode='rgb'")
         self.injections = tuple(sorted(injections, key=lambda injection: MODES.index(injection.mode)))
+        self.grippers = tuple(int(dim) for dim in grippers)
         self._active: list[_Active] = []
         self._max_steps = 0
         self._last_action: np.ndarray | None = None
@@ -192,6 +199,8 @@ class Injector:
     def alter_action(self, t: int, action: np.ndarray, sim: Simulation) -> np.ndarray:
         """The action the simulator executes at step ``t`` instead of the policy's ``action``."""
         action = action.copy()
+        grippers = list(self.grippers)
+        motion = np.setdiff1d(np.arange(action.size), np.asarray(grippers) % action.size)
         for active in self._active:
             mode = active.spec.mode
             if mode == "knock":
@@ -204,29 +213,30 @@ class Injector:
                     if "held" not in active.scratch:
                         held = (self._last_action if self._last_action is not None else action).copy()
                         if active.variant == "zero":
-                            held[:-1] = 0.0
+                            held = sim.hold_action(held)
                         active.scratch["held"] = held
                     action = active.scratch["held"].copy()
                     self._mark(active, t)
             elif mode == "drift":
                 if active.window(t):
-                    offset = active.scratch.get("offset", np.zeros(action.size - 1))
+                    offset = active.scratch.get("offset", np.zeros(motion.size))
                     offset = offset + active.rng.normal(0.0, active.magnitude, offset.shape)
                     active.scratch["offset"] = offset
-                    action[:-1] = np.clip(action[:-1] + offset, -1.0, 1.0)
+                    action[motion] = np.clip(action[motion] + offset, -1.0, 1.0)
                     self._mark(active, t)
             elif mode == "phantom_grasp":
-                self._phantom_grasp(active, t, action, sim)
+                self._phantom_grasp(active, t, action, sim, grippers)
             elif mode == "drop":
                 if "end" not in active.scratch and t >= active.onset and sim.is_grasping():
                     active.scratch["end"] = None if active.spec.duration is None else t + active.spec.duration
                 if "end" in active.scratch and (active.scratch["end"] is None or t < active.scratch["end"]):
-                    action[-1] = 1.0
+                    action[grippers] = 1.0
                     self._mark(active, t)
         self._last_action = action.copy()
         return action
 
-    def _phantom_grasp(self, active: _Active, t: int, action: np.ndarray, sim: Simulation) -> None:
+    def _phantom_grasp(self, active: _Active, t: int, action: np.ndarray, sim: Simulation,
+                       grippers: list[int]) -> None:
         if not active.window(t):
             return
         if active.variant == "slip":
@@ -234,10 +244,11 @@ class Injector:
                 sim.set_grip_force_scale(1.0 - active.magnitude)
                 self._mark(active, t)
             return
-        held = active.scratch.setdefault("gripper", 1.0 if self._last_action is None else float(self._last_action[-1]))
-        if abs(float(action[-1]) - held) > 0.1:
+        held = active.scratch.setdefault("gripper", np.ones(len(grippers)) if self._last_action is None
+                                         else self._last_action[grippers].astype(np.float64))
+        if np.max(np.abs(action[grippers] - held)) > 0.1:
             self._mark(active, t)
-        action[-1] = held
+        action[grippers] = held
 
     def corrupt_observation(self, t: int, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation the policy sees at step ``t`` instead of the true ``obs``."""

@@ -65,7 +65,7 @@ class PyBulletPlugin(EnvPlugin):
 
 
 class PyBulletSimulation(Simulation):
-    """One PyBullet scene for a pick, push or stack task."""
+    """One PyBullet scene for a pick, push, pull or stack task."""
 
     def __init__(self, task: TaskSpec, *, control: Control, rgb: bool) -> None:
         self.task, self.control, self.rgb = task, control, rgb
@@ -148,7 +148,8 @@ class PyBulletSimulation(Simulation):
     def _hold(self, qpos: np.ndarray) -> None:
         c = self.client
         c.setJointMotorControlArray(self.robot, ARM_JOINTS, pybullet.POSITION_CONTROL,
-                                    targetPositions=qpos.tolist(), forces=ARM_FORCES.tolist(), positionGains=[ARM_POSITION_GAIN] * 7)
+                                    targetPositions=qpos.tolist(), forces=ARM_FORCES.tolist(),
+                                    positionGains=[ARM_POSITION_GAIN] * 7)
         c.setJointMotorControlArray(self.robot, FINGER_JOINTS, pybullet.POSITION_CONTROL,
                                     targetPositions=[self._gripper_target] * 2,
                                     forces=[FINGER_FORCE * self._grip_scale] * 2)
@@ -246,13 +247,16 @@ def _pick_success(sim: PyBulletSimulation) -> bool:
     return np.linalg.norm(goal - cube) <= GOAL_THRESH and np.max(np.abs(sim.arm_qvel())) <= 0.2
 
 
-def _push_spawn(rng: np.random.Generator) -> dict[str, tuple[np.ndarray, float]]:
-    cube = np.array([*_xy(rng), CUBE_HALF])
-    goal = cube + np.array([0.1 + GOAL_RADIUS, 0.0, 1e-3 - CUBE_HALF])
-    return {"cube": (cube, 0.0), "goal": (goal, 0.0)}
+def _slide_spawn(direction: float) -> Callable[[np.random.Generator], dict[str, tuple[np.ndarray, float]]]:
+    """A cube with its goal disc 0.1 m + the disc radius in front of it (push, +1) or behind it (pull, -1)."""
+    def spawn(rng: np.random.Generator) -> dict[str, tuple[np.ndarray, float]]:
+        cube = np.array([*_xy(rng), CUBE_HALF])
+        goal = cube + np.array([direction * (0.1 + GOAL_RADIUS), 0.0, 1e-3 - CUBE_HALF])
+        return {"cube": (cube, 0.0), "goal": (goal, 0.0)}
+    return spawn
 
 
-def _push_success(sim: PyBulletSimulation) -> bool:
+def _slide_success(sim: PyBulletSimulation) -> bool:
     cube, _ = sim._pose(sim.objects["cube"])
     goal, _ = sim._pose(sim.goals["goal"])
     return np.linalg.norm(cube[:2] - goal[:2]) < GOAL_RADIUS and cube[2] < CUBE_HALF + 5e-3
@@ -282,7 +286,8 @@ def _stack_success(sim: PyBulletSimulation) -> bool:
 _RED, _BLUE, _GREEN = (1.0, 0.0, 0.0, 1.0), (0.05, 0.16, 0.63, 1.0), (0.0, 1.0, 0.0, 1.0)
 _FAMILIES: dict[str, _Family] = {
     "pick": _Family((("cube", _RED),), (("goal", "sphere"),), _pick_spawn, _pick_success),
-    "push": _Family((("cube", _BLUE),), (("goal", "disc"),), _push_spawn, _push_success),
+    "push": _Family((("cube", _BLUE),), (("goal", "disc"),), _slide_spawn(1.0), _slide_success),
+    "pull": _Family((("cube", _BLUE),), (("goal", "disc"),), _slide_spawn(-1.0), _slide_success),
     "stack": _Family((("cubeA", _RED), ("cubeB", _GREEN)), (), _stack_spawn, _stack_success),
 }
 

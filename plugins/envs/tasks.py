@@ -3,10 +3,13 @@
 Importing this module is cheap (no simulator is imported), so the plugin's
 registration hook and ``failbench list`` can read it.
 
-Tasks belong to a *family* (pick, push, pull, stack, peg_insert, lift_peg).
-Tasks of one family have the same semantics, success definition, ``env_state``
-layout and scripted expert in every simulator that offers them; that is what
-makes a ManiSkill → PyBullet transfer meaningful.
+Tasks belong to a *family* (pick, push, pull, stack, peg_insert, lift_peg on
+the Panda; transfer_cube and insertion on ALOHA). Tasks of one family have the
+same semantics, success definition, ``env_state`` layout and scripted expert
+in every simulator that offers them; that is what makes a ManiSkill → PyBullet
+transfer meaningful. Each family runs on one *embodiment* (:data:`EMBODIMENTS`),
+which fixes the ``state`` layout, the control modes and their action sizes:
+comparing across embodiments (Panda ↔ ALOHA) changes all three.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-#: The ``state`` vector (proprioception), identical for every task and simulator.
+#: The Panda ``state`` vector (proprioception), identical for every Panda task and simulator.
 STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("qpos", 9),      # 7 arm joint angles (rad), then the two finger joints (m, 0 = closed, 0.04 = open)
     ("qvel", 9),      # their velocities (rad/s, m/s)
@@ -22,7 +25,45 @@ STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("tcp_quat", 4),  # tool centre point orientation in the base frame (w, x, y, z; x >= 0 when pointing down)
 )
 
+#: The ALOHA ``state``: gym-aloha's ``agent_pos``, per arm (left, then right) six joint angles and the gripper.
+ALOHA_STATE_LAYOUT: tuple[tuple[str, int], ...] = (
+    ("qpos", 14),  # waist, shoulder, elbow, forearm roll, wrist angle, wrist rotate (rad), gripper (0 closed .. 1 open)
+)
+
 _POSE = (("pos", 3), ("quat", 4))
+
+
+@dataclass(frozen=True)
+class Embodiment:
+    """A robot: its proprioceptive ``state`` layout, its control modes and where the grippers sit in an action.
+
+    ``controls`` maps each control mode to its action size; the first is the
+    default (families with ``rotation`` default to ``ee_delta_pose``).
+    ``gripper_dims`` index the action entries that command a gripper; the
+    others command motion. ``control_freq`` is control steps per second.
+    """
+
+    name: str
+    state_layout: tuple[tuple[str, int], ...]
+    controls: tuple[tuple[str, int], ...]
+    gripper_dims: tuple[int, ...]
+    control_freq: int
+    description: str = ""
+
+    def action_size(self, control: str) -> int:
+        """The action size under ``control``; an unknown mode raises an error listing this robot's modes."""
+        sizes = dict(self.controls)
+        if control not in sizes:
+            raise ValueError(f"unknown control {control!r}; use one of {tuple(sizes)}")
+        return sizes[control]
+
+
+EMBODIMENTS: dict[str, Embodiment] = {robot.name: robot for robot in (
+    Embodiment("panda", STATE_LAYOUT, (("ee_delta_pos", 4), ("ee_delta_pose", 7)), (-1,), 20,
+               description="one 7-DoF Franka Panda, end-effector delta actions"),
+    Embodiment("aloha", ALOHA_STATE_LAYOUT, (("joint_pos", 14),), (6, 13), 50,
+               description="two 6-DoF ViperX arms (ALOHA), absolute joint-position actions"),
+)}
 
 
 def _pose(name: str) -> tuple[tuple[str, int], ...]:
@@ -31,12 +72,13 @@ def _pose(name: str) -> tuple[tuple[str, int], ...]:
 
 @dataclass(frozen=True)
 class Family:
-    """What tasks of one family share: the ``env_state`` layout and the default control mode."""
+    """What tasks of one family share: the ``env_state`` layout, the default control mode and the embodiment."""
 
     name: str
     env_state: tuple[tuple[str, int], ...]
     rotation: bool = False
     description: str = ""
+    embodiment: str = "panda"
 
 
 FAMILIES: dict[str, Family] = {family.name: family for family in (
@@ -52,12 +94,16 @@ FAMILIES: dict[str, Family] = {family.name: family for family in (
            rotation=True, description="pick up a peg and insert it sideways into the hole of a box"),
     Family("lift_peg", _pose("peg"), rotation=True,
            description="stand a peg lying on the table upright"),
+    Family("transfer_cube", _pose("cube"), embodiment="aloha",
+           description="the right arm picks up a cube and hands it to the left arm"),
+    Family("insertion", (*_pose("peg"), *_pose("socket")), embodiment="aloha",
+           description="each arm picks up one part; the peg goes into the socket in mid-air"),
 )}
 
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """One registered task: ``simulator:name`` with its family and step limit (control steps at 20 Hz)."""
+    """One registered task: ``simulator:name`` with its family and step limit (control steps, see the embodiment)."""
 
     simulator: str
     name: str
@@ -67,6 +113,10 @@ class TaskSpec:
     @property
     def env_id(self) -> str:
         return f"{self.simulator}:{self.name}"
+
+    @property
+    def embodiment(self) -> Embodiment:
+        return EMBODIMENTS[FAMILIES[self.family].embodiment]
 
     @property
     def summary(self) -> str:
@@ -82,14 +132,18 @@ TASKS: tuple[TaskSpec, ...] = (
     TaskSpec("maniskill", "LiftPegUpright-v1", "lift_peg", 50),
     TaskSpec("pybullet", "pick_cube", "pick", 50),
     TaskSpec("pybullet", "push_cube", "push", 50),
+    TaskSpec("pybullet", "pull_cube", "pull", 50),
     TaskSpec("pybullet", "stack_cube", "stack", 50),
+    TaskSpec("aloha", "transfer_cube", "transfer_cube", 400),
+    TaskSpec("aloha", "insertion", "insertion", 400),
 )
 
 
 def split_observation(obs: dict[str, Any], family: str) -> dict[str, Any]:
     """The named parts of ``obs["state"]`` and ``obs["env_state"]`` (``tcp_pos``, ``cube_pos``, ...) for ``family``."""
     parts: dict[str, Any] = {}
-    for key, layout in (("state", STATE_LAYOUT), ("env_state", FAMILIES[family].env_state)):
+    state_layout = EMBODIMENTS[FAMILIES[family].embodiment].state_layout
+    for key, layout in (("state", state_layout), ("env_state", FAMILIES[family].env_state)):
         start = 0
         for name, size in layout:
             parts[name] = obs[key][start:start + size]

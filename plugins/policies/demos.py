@@ -8,7 +8,6 @@ from pathlib import Path
 
 from harness.collect import EpisodeResult, EpisodeSpec, run_episode
 from harness.data.lerobot_format import LeRobotEpisode, write_lerobot_episodes
-from plugins.envs.convention import CONTROL_FREQ
 from plugins.policies.features import ObsMode, dataset_columns, dataset_features
 
 #: Give up when this many times the requested number of demonstrations were tried without enough successes.
@@ -38,6 +37,7 @@ def record_demos(env_id: str, episodes: int, root: str | Path, *, seed: int = 0,
     root = Path(root)
     spec = EpisodeSpec(env_id, seed, env_options={"obs_mode": obs_mode})
     env = spec.make_env()
+    fps = int(env.metadata["render_fps"])  # control steps per second: 20 on the Panda, 50 on ALOHA
     kept: list[EpisodeResult] = []
     attempts = 0
     try:
@@ -58,5 +58,5 @@ def record_demos(env_id: str, episodes: int, root: str | Path, *, seed: int = 0,
     first = {key: values[0] for key, values in kept[0].observations.items()}
     features = dataset_features(first, kept[0].actions.shape[1], obs_mode)
     write_lerobot_episodes((LeRobotEpisode(env_id, dataset_columns(r.observations, r.actions, obs_mode))
-                            for r in kept), features, root, repo_id=env_id.replace(":", "/"), fps=CONTROL_FREQ)
+                            for r in kept), features, root, repo_id=env_id.replace(":", "/"), fps=fps)
     return DemoSummary(root, len(kept), sum(r.length for r in kept), attempts)

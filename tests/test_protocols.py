@@ -83,6 +83,14 @@ def test_matrix_expands_protocol_x_variant_x_seed(workspace):
     assert labels == {"var[window=10]", "var[window=20]", "stac", "fail-detect"}
 
 
+def test_a_detector_can_be_limited_to_some_protocols(tmp_path):
+    limited = MATRIX.replace('id = "stac"', 'id = "stac"\nprotocols = ["a-to-b", "ms-to-pb"]')
+    cells = expand(load_matrix(_write(tmp_path, limited)))
+    assert {cell.protocol.name for cell in cells if cell.detector_id == "stac"} == {"a-to-b", "ms-to-pb"}
+    assert {cell.protocol.name for cell in cells if cell.detector_id == "var"} == {"id-a", "a-to-b", "ms-to-pb"}
+    assert len(cells) == 2 * (3 * 2 + 2 + 3)
+
+
 @pytest.mark.parametrize("change, message", [
     (("id = \"stac\"", "id = \"no-such-detector\""), "unknown detector 'no-such-detector'"),
     (("store = \"main\"\nsource = { policy = \"a\", env", "store = \"other\"\nsource = { policy = \"a\", env"),
@@ -91,6 +99,8 @@ def test_matrix_expands_protocol_x_variant_x_seed(workspace):
     (("kind = \"cross-model\"", "kind = \"cross-modal\""), "unknown protocol kind"),
     (("name = \"tiny\"", "name = \"tiny\"\nsedes = [1]"), "sedes"),
     (("id = \"stac\"", "id = \"stac\"\n\n[[detectors]]\nid = \"stac\""), "duplicate detector label"),
+    (("id = \"stac\"", "id = \"stac\"\nprotocols = [\"id-b\"]"),
+     r"detector 'stac' names protocols \['id-b'\] that the matrix does not define"),
 ])
 def test_matrix_errors_name_the_problem(tmp_path, change, message):
     with pytest.raises(MatrixError, match=message):

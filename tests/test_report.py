@@ -20,6 +20,7 @@ from harness.cli import app
 from harness.collect.collector import PolicyRef, collect
 from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
+from harness.info.metrics import TRIPLET
 from harness.leaderboard import publish
 from harness.protocols import load_matrix, load_results, run_matrix
 from harness.report import write_report
@@ -111,6 +112,7 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
 
     window = report.tables["sensitivity_window"]
     assert set(window["window"]) == {10, 20} and set(window["detector_id"]) == {"tri-info"}
+    assert set(window["metrics"]) == {",".join(TRIPLET)}  # gru[h_a] at W=10 is not averaged into the triplet's line
     assert report.tables["sensitivity_k"].empty  # k was not swept
     layout = report.tables["logreg_vs_gru"]
     assert set(zip(layout["model"], layout["setting"])) == {("LogReg", "ID"), ("LogReg", "OOD"), ("GRU", "ID"),

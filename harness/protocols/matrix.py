@@ -25,6 +25,7 @@ target = { policy = "lerobot-diffusion" }
 id = "tri-info"
 params = { projection = "pca" }
 sweep = { window = [20, 30], k = [3, 5] }   # one cell per combination
+protocols = ["id-act"]                      # optional: only under these protocols
 ```
 
 :func:`load_matrix` validates it (unknown keys, unknown detector ids,
@@ -83,6 +84,8 @@ class DetectorConfig(_Strict):
     label: str | None = None
     params: dict[str, Any] = Field(default_factory=dict)
     sweep: dict[str, list[Any]] = Field(default_factory=dict)
+    #: Protocol names this detector runs under (default: all of them); ablations and sweeps use a few.
+    protocols: list[str] | None = None
 
     @field_validator("id")
     @classmethod
@@ -143,6 +146,11 @@ class Matrix(_Strict):
                                  f"define (defined: {sorted(self.stores)})")
             protocol.protocol()  # the protocol's own checks
         names = [p.name for p in self.protocols]
+        for detector in self.detectors:
+            unknown = sorted(set(detector.protocols or ()) - set(names))
+            if unknown:
+                raise ValueError(f"detector {detector.label or detector.id!r} names protocols {unknown} that the "
+                                 f"matrix does not define (defined: {names})")
         labels = [label for d in self.detectors for label, _ in d.variants()]
         for kind, values in (("protocol name", names), ("detector label", labels)):
             duplicates = sorted({v for v in values if values.count(v) > 1})
@@ -204,5 +212,6 @@ def expand(matrix: Matrix) -> list[Cell]:
     return [Cell(protocol, detector.id, label, params, seed, tuple(matrix.alphas))
             for protocol in matrix.protocols
             for detector in matrix.detectors
+            if detector.protocols is None or protocol.name in detector.protocols
             for label, params in detector.variants()
             for seed in matrix.seeds]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from harness.info.metrics import TRIPLET
 from harness.plots import pyplot, save_figure
 
 
@@ -35,12 +36,13 @@ def plot_ba_curves(curves: pd.DataFrame, protocol: str, path: str | os.PathLike[
 
 
 def plot_sensitivity(table: pd.DataFrame, parameter: str, path: str | os.PathLike[str]) -> Path:
-    """AUC against a swept parameter, one line per (detector, protocol)."""
+    """AUC against a swept parameter, one line per (detector, metric set, protocol); the triplet goes unnamed."""
     plt = pyplot()
     figure, axis = plt.subplots(figsize=(5, 3.4))
-    for (detector, protocol), line in table.groupby(["detector_id", "protocol_label"]):
+    for (detector, metrics, protocol), line in table.groupby(["detector_id", "metrics", "protocol_label"]):
+        named = f" [{metrics}]" if metrics and metrics != ",".join(TRIPLET) else ""
         axis.errorbar(line[parameter], line["auc_mean"], yerr=line["auc_std"].fillna(0), marker="o", capsize=3,
-                      label=f"{detector} / {protocol}")
+                      label=f"{detector}{named} / {protocol}")
     axis.set_xlabel({"window": "window W (steps)", "k": "k (neighbours)"}.get(parameter, parameter))
     axis.set_ylabel("AUC")
     axis.legend(fontsize=7)

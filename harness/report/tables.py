@@ -64,13 +64,15 @@ def ba_curve_table(cells: pd.DataFrame) -> pd.DataFrame:
 
 
 def sensitivity_table(cells: pd.DataFrame, parameter: str) -> pd.DataFrame:
-    """AUC against ``parameter`` (``window`` or ``k``) for each detector id and protocol that varies it.
+    """AUC against ``parameter`` (``window`` or ``k``) for each detector id, metric set and protocol that varies it.
 
-    Other swept parameters are averaged over.
+    Other swept parameters are averaged over; cells of another metric set (a single-metric ablation of
+    the same detector) are lines of their own, not averaged in.
     """
-    per_cell = _per_cell(cells).dropna(subset=[parameter])
-    varied = per_cell.groupby(["detector_id", "protocol_label"])[parameter].transform("nunique") > 1
-    table = _mean_std(per_cell[varied], ["detector_id", "protocol_label", parameter], "auc")
+    per_cell = _per_cell(cells).dropna(subset=[parameter]).assign(metrics=lambda f: f["metrics"].fillna(""))
+    keys = ["detector_id", "metrics", "protocol_label"]
+    varied = per_cell.groupby(keys)[parameter].transform("nunique") > 1
+    table = _mean_std(per_cell[varied], [*keys, parameter], "auc")
     return table.astype({parameter: int})
 
 

@@ -210,6 +210,9 @@ def collect_command(
     name: Annotated[Optional[str], typer.Option(help="Policy name recorded in rollouts (default from the "
                                                      "policy, checkpoint and options).")] = None,
     obs_mode: Annotated[str, typer.Option(help="Env observations: state or rgb.")] = "state",
+    full_length: Annotated[bool, typer.Option(
+        "--full-length", help="Run every episode to the task's step limit instead of ending it at success; "
+                              "the label is then whether the task succeeded at any step.")] = False,
     timeout: Annotated[float, typer.Option(help="Seconds per episode before its worker is killed.")] = 300.0,
 ) -> None:
     """Collect rollouts in parallel into a store; rerun the same command to resume (no duplicates, no gaps)."""
@@ -235,7 +238,8 @@ def collect_command(
         try:
             summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
                               executor=executor, address=address, timeout_s=timeout,
-                              env_options={"obs_mode": obs_mode}, progress=report)
+                              env_options={"obs_mode": obs_mode, "terminate_on_success": not full_length},
+                              progress=report)
         except ValueError as error:
             console.print(f"[red]error:[/red] {escape(str(error))}")
             raise typer.Exit(2) from None

@@ -98,3 +98,15 @@ def test_ray_executor_matches_local_workers(tmp_path):
     for a, b in zip(RolloutStore(tmp_path / "local").read(), RolloutStore(tmp_path / "ray").read()):
         assert a.episode_id == b.episode_id and np.array_equal(a.actions, b.actions)
         assert np.array_equal(a.state_emb, b.state_emb) and a.failure_mode == b.failure_mode
+
+
+def test_full_length_runs_to_the_step_limit_and_labels_success_at_any_step(tmp_path):
+    ended, full = tmp_path / "ended", tmp_path / "full"
+    for out, extra in ((ended, ()), (full, ("--full-length",))):
+        done = _run(_collect_command(out, "--policy", "scripted", "--episodes", "3", "--workers", "1", *extra))
+        assert done.returncode == 0, done.stdout + done.stderr
+    ended_set, full_set = RolloutStore(ended).read(), RolloutStore(full).read()
+    assert all(ended_set.filter(success=True).lengths() < 50)
+    assert list(full_set.lengths()) == [50, 50, 50]
+    assert [info.success for info in full_set.infos] == [info.success for info in ended_set.infos] == [True] * 3
+    assert {info.meta["env_options"]["terminate_on_success"] for info in full_set.infos} == {False}

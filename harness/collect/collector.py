@@ -239,6 +239,7 @@ def to_rollout(job: CollectJob, policy: PolicyRef, result: EpisodeResult) -> Rol
     simulator, _, task = job.spec.env_id.partition(":")
     meta = {"policy_id": policy.policy_id, "checkpoint": policy.checkpoint, "options": dict(policy.options),
             "inject": job.inject, "injections": result.injections, "terminated": result.terminated,
+            "env_options": dict(job.spec.env_options),
             "duration_s": round(result.duration_s, 3)}
     return Rollout(
         episode_id=job.episode_id, policy=policy.name, env=job.spec.env_id, task=task or simulator,

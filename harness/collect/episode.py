@@ -79,8 +79,9 @@ class EpisodeResult:
 
     ``observations[key]`` has one entry per step: what the policy saw before
     the action of that step; ``actions[T, A]``; ``step_success[T]`` is
-    ``info["success"]`` after each step and ``success`` the episode outcome
-    (the last step's). ``failure_mode`` / ``failure_onset`` are the applied
+    ``info["success"]`` after each step and ``success`` the episode outcome:
+    success at any step (the last one, when the env ends episodes at success;
+    ``terminate_on_success=False`` runs to the step limit). ``failure_mode`` / ``failure_onset`` are the applied
     injection labels. ``records`` holds what a policy with ``last_record()``
     (a :class:`~harness.contracts.PolicyPlugin`) reported at each step, stacked
     per field (``state_emb``, ``action_emb``, ``latent``, ``sampled_chunks``;
@@ -158,7 +159,7 @@ def _run(spec: EpisodeSpec, env: gymnasium.Env, start: float) -> EpisodeResult:
         step_success.append(bool(info["success"]))
     return EpisodeResult(
         spec.env_id, spec.seed, {key: np.stack(values) for key, values in observations.items()},
-        np.stack(actions), np.array(step_success), step_success[-1],
+        np.stack(actions), np.array(step_success), any(step_success),
         failure_mode=info.get("failure_mode", "none"), failure_onset=info.get("failure_onset"),
         injections=list(info.get("injections", [])),
         records={name: np.stack(values) for name, values in records.items()},

@@ -9,9 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sklearn.metrics import roc_auc_score
 
 import harness
 from harness.data import Rollout, RolloutSet
+from harness.data.synthetic import make_synthetic_rollouts
 from harness.errors import DuplicatePluginError, PluginUnavailableError, UnknownPluginError
 from harness.plugins import PluginSpec
 from harness.registry import Registry
@@ -26,7 +28,7 @@ def installed(tmp_path_factory) -> dict[str, Path]:
     """Each tiny distribution, pip-installed into its own target folder."""
     root = tmp_path_factory.mktemp("plugin-site")
     targets = {}
-    for name in ("toy", "broken", "clash"):
+    for name in ("toy", "broken", "clash", "example"):
         targets[name] = root / name
         subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
                         "--no-deps", "--no-build-isolation", "--no-index", "--target", str(targets[name]),
@@ -74,6 +76,22 @@ def test_third_party_detector_passes_conformance(monkeypatch, installed):
     registry = _registry_with(monkeypatch, installed, "toy")
     detector_class = registry.resolve("detectors", "toy-distance")
     assert "check_monitor_matches_score" in check_detector(detector_class)
+
+
+def test_readme_example_plugin_installs_registers_and_conforms(monkeypatch, installed):
+    """The README's detector-plugin example is this package, file for file, and it works once pip-installed."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    for path in ("pyproject.toml", "failbench_example/plugin.py", "failbench_example/detector.py"):
+        assert (DISTS / "example" / path).read_text().strip() in readme, f"README's copy of {path} is stale"
+    registry = _registry_with(monkeypatch, installed, "example")
+    entry = registry.entry("detectors", "action-jerk")
+    assert entry.status == "ok" and "failbench-example 0.1.0" in entry.source
+    check_detector(registry.resolve("detectors", "action-jerk"))
+    rollouts = make_synthetic_rollouts(60, seed=0)
+    train, test = rollouts.split((0.5, 0.5), seed=0)
+    detector = registry.make("detectors", "action-jerk").fit(train)
+    scores = [score.max() for score in detector.score(test)]
+    assert roc_auc_score(test.labels(), scores) > 0.7
 
 
 def test_broken_plugin_is_listed_and_others_still_work(monkeypatch, installed):
@@ -148,7 +166,8 @@ def test_failbench_list_shows_third_party_and_broken_plugins(installed):
 def test_listing_plugins_imports_no_heavy_dependency(installed):
     code = ("import sys, harness; [harness.registered(k) for k in ('detectors', 'envs', 'policies')]; "
             "import harness.testing, harness.data; "
-            "print(sorted(m for m in ('torch', 'numba', 'sapien', 'lerobot', 'mani_skill', 'pybullet') if m in sys.modules))")
+            "print(sorted(m for m in ('torch', 'numba', 'sapien', 'lerobot', 'mani_skill', 'pybullet', 'mujoco', "
+            "'dm_control', 'gym_aloha') if m in sys.modules))")
     result = _run([], installed, "toy", code=code)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"

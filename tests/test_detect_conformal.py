@@ -14,7 +14,19 @@ def test_threshold_is_the_finite_sample_order_statistic():
     cp = FunctionalCP(alpha=0.1).fit(curves)
     assert conformal_rank(19, 0.1) == 18
     np.testing.assert_allclose(cp.threshold_, 18.0)
-    assert len(cp.grid_) == 100 and cp.grid_[0] == 0 and cp.grid_[-1] == 1
+    assert cp.grid_[0] == 0 and cp.grid_[-1] == 1 and np.all(np.diff(cp.grid_) > 0)
+    assert set(np.linspace(0, 1, 100)) | set(np.linspace(0, 1, 50)) == set(cp.grid_)
+
+
+def test_calibration_successes_never_alarm_on_their_own_steps_when_theta_is_their_maximum():
+    """On rising, concave curves, interpolating twice (curves onto a grid, θ back) would put θ below them."""
+    rng = np.random.default_rng(0)
+    base = -np.exp(-np.arange(50) / 3.0)  # identical warm-up, steep then flat
+    curves = [base + np.r_[np.zeros(10), rng.normal(0, 0.05, 40)] for _ in range(9)]
+    cp = FunctionalCP(alpha=0.1).fit(curves)  # n = 9: θ is the pointwise maximum
+    assert conformal_rank(9, 0.1) == 9
+    assert [cp.alarm_step(curve) for curve in curves] == [None] * 9
+    assert cp.alarm_step(base + 0.01) == 0
 
 
 def test_curves_of_different_lengths_are_interpolated_on_normalised_time():

@@ -1,7 +1,12 @@
 """FunctionalCP: a time-varying alarm threshold θ(t), calibrated on successful calibration rollouts.
 
 Scores are interpolated onto a normalised time grid over [0, 1] (step t of a
-rollout of T steps sits at t / (T − 1)). Two variants:
+rollout of T steps sits at t / (T − 1)). The grid holds ``grid_size`` evenly
+spaced points and every calibration rollout's own step times, so θ is exact
+(not interpolated twice) at the steps of rollouts as long as a calibration
+one: on a rising score curve, interpolating the curves onto an even grid and
+θ back from it would put θ just below the very scores it was calibrated on.
+Two variants:
 
 * ``"pointwise"`` (the paper's): θ(g) is the finite-sample-corrected (1 − α)
   quantile at each grid point, the ⌈(n + 1)(1 − α)⌉-th smallest of the n
@@ -58,7 +63,7 @@ def minimum_calibration_size(alpha: float) -> int:
 class FunctionalCP:
     """Time-varying threshold from successful calibration score curves.
 
-    Learned: ``grid_`` (G points over [0, 1]), ``threshold_`` (θ on the grid)
+    Learned: ``grid_`` (G ≥ ``grid_size`` points over [0, 1]), ``threshold_`` (θ on the grid)
     and, for the band, ``mean_``, ``modulation_`` and ``width_``.
     """
 
@@ -78,7 +83,8 @@ class FunctionalCP:
 
     def fit(self, success_scores: Sequence[np.ndarray]) -> Self:
         """Calibrate on the per-step scores of successful calibration rollouts."""
-        self.grid_ = np.linspace(0.0, 1.0, self.grid_size)
+        self.grid_ = np.unique(np.concatenate([np.linspace(0.0, 1.0, self.grid_size),
+                                               *(progress_of(len(s)) for s in success_scores)]))
         curves = np.stack([np.interp(self.grid_, progress_of(len(s)), np.asarray(s, dtype=np.float64))
                            for s in success_scores]) if len(success_scores) else np.empty((0, self.grid_size))
         if self.method == "pointwise":

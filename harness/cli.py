@@ -309,13 +309,16 @@ def publish_command(
     run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
     out: Annotated[Path, typer.Option(help="Leaderboard folder, e.g. leaderboards/NAME.")],
     name: Annotated[Optional[str], typer.Option(help="Title of the leaderboard (default: the folder name).")] = None,
+    notes: Annotated[Optional[Path], typer.Option(help="Markdown placed under the title: how the data was made, "
+                                                       "the commands, a discussion.", exists=True,
+                                                  dir_okay=False)] = None,
 ) -> None:
     """Publish a run as a leaderboard: Markdown, CSV, JSON and a static HTML site (no network assets)."""
     from harness.leaderboard import publish
     from harness.report import RunDirectoryError
 
     try:
-        published = publish(run_dir, out, name=name)
+        published = publish(run_dir, out, name=name, notes=notes)
     except RunDirectoryError as error:
         console.print(f"[red]{error}[/red]")
         raise typer.Exit(2) from None

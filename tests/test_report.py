@@ -152,13 +152,20 @@ def _chromium(page, screenshot):
 
 def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     out = tmp_path / "leaderboards" / "tiny"
-    published = publish(run, out, name="tiny")
+    notes = tmp_path / "notes.md"
+    notes.write_text("How this was made:\n\n| step | command |\n|---|---|\n| run | `failbench run m.toml` |\n")
+    published = publish(run, out, name="tiny", notes=notes)
     board = json.loads((out / "leaderboard.json").read_text())
     assert board["name"] == "tiny" and board["version"] and len(board["config_hash"]) == 12 and board["date"]
     assert len(board["tables"]["auc"]) == 14
     markdown = (out / "README.md").read_text()
     assert "## AUC (mean ± std over seeds)" in markdown and "tri-info[window=10]" in markdown
     assert "α = 0.2" in markdown and "native rule" in markdown and "Cells not scored" in markdown
+    assert markdown.index("How this was made") < markdown.index("## AUC")
+    for study in ("## Tri-Info metric sets", "## One metric: GRU against logistic regression",
+                  "## Sensitivity to the window W"):
+        assert study in markdown
+    assert "## Sensitivity to k" not in markdown  # k was not swept
     assert pd.read_csv(out / "leaderboard.csv").shape[0] == 14
     names = {p.relative_to(out).as_posix() for p in published.pages}
     assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 3
@@ -171,6 +178,7 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     dom, console = _chromium(out / "index.html", tmp_path / "index.png")
     assert console == []
     assert len(re.findall(r'<table[^>]*class="[^"]*\bboard\b', dom)) >= 4 and "tri-info[window=20]" in dom
+    assert "<code>failbench run m.toml</code>" in dom and "GRU against logistic regression" in dom
     assert (tmp_path / "index.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     dom, console = _chromium(out / "protocols" / "ms-to-pb-sim-to-sim-cross-simulator.html", tmp_path / "p.png")
     assert console == [] and "sim-to-sim, cross-simulator" in dom
@@ -210,3 +218,18 @@ def test_cli_report_publish_and_dashboard(run, tmp_path):
     assert (tmp_path / "d" / "gallery.png").exists()
     result = runner.invoke(app, ["report", str(tmp_path)])
     assert result.exit_code == 2 and "no matrix.json" in result.output
+
+
+def test_sensitivity_holds_the_other_parameter_at_its_default():
+    """A W sweep at k = 5 and a k sweep at W = 30 share the default cell; neither line mixes in the other sweep."""
+    from harness.report.tables import sensitivity_table
+
+    triplet = ",".join(TRIPLET)
+    grid = [(30, 5, 0.70), (10, 5, 0.60), (20, 5, 0.65), (30, 3, 0.50), (30, 8, 0.90)]
+    cells = pd.DataFrame([{"cell": f"c{i}-{seed}", "rule": "fcp", "detector_id": "tri-info", "metrics": triplet,
+                           "protocol_label": "id", "window": w, "k": k, "auc": auc + seed / 100}
+                          for i, (w, k, auc) in enumerate(grid) for seed in (0, 1)])
+    window = sensitivity_table(cells, "window").set_index("window")["auc_mean"]
+    assert window.to_dict() == pytest.approx({10: 0.605, 20: 0.655, 30: 0.705})
+    k = sensitivity_table(cells, "k").set_index("k")["auc_mean"]
+    assert k.to_dict() == pytest.approx({3: 0.505, 5: 0.705, 8: 0.905})

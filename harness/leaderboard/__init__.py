@@ -2,7 +2,8 @@
 
 The published folder is self-contained and citable::
 
-    NAME/README.md         the leaderboard in Markdown (AUC, BA per α, native rules, n/a cells, modes)
+    NAME/README.md         the leaderboard in Markdown (the notes, AUC, BA per α, native rules, n/a cells,
+                           modes, latency, the Tri-Info ablations and sweeps)
     NAME/leaderboard.csv   the AUC table (mean, std, seeds per detector and protocol)
     NAME/leaderboard.json  every table as records, with the version, config hash, date and store hashes
     NAME/report/           the report's CSVs and PNGs (``failbench report``)
@@ -40,14 +41,21 @@ class Published:
 
 
 def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, name: str | None = None,
-            correlation: bool = True, today: dt.date | None = None) -> Published:
-    """Write the leaderboard of ``run_dir`` into ``out`` (replacing what an earlier publish wrote there)."""
+            notes: str | os.PathLike[str] | None = None, correlation: bool = True,
+            today: dt.date | None = None) -> Published:
+    """Write the leaderboard of ``run_dir`` into ``out`` (replacing what an earlier publish wrote there).
+
+    ``notes`` is a Markdown file (how the data was made, the commands, a discussion of the results) placed
+    under the title of ``README.md`` and of ``index.html``; it is kept with the published tables because an
+    earlier publish's README.md is overwritten.
+    """
     out = Path(out)
+    notes_text = Path(notes).read_text() if notes is not None else ""
     report = write_report(run_dir, out / "report", correlation=correlation)
     header = {"name": name or out.name, "version": harness.__version__,
               "config_hash": report.manifest.get("hash", ""), "date": (today or dt.date.today()).isoformat(),
               "matrix": report.manifest["matrix"].get("name", ""), "stores": report.manifest.get("stores", {}),
-              "packages": report.manifest.get("versions", {})}
+              "packages": report.manifest.get("versions", {}), "notes": notes_text}
     views = build_views(report, header)
     atomic_write_text(out / "README.md", views.markdown())
     atomic_write_text(out / "leaderboard.csv", report.tables["auc"].to_csv(index=False))

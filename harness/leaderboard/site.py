@@ -9,6 +9,8 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
+from markdown_it import MarkdownIt
+
 from harness.atomic import atomic_write_text
 from harness.leaderboard.views import Section, Views
 from harness.report import slug
@@ -50,6 +52,9 @@ def _page(views: Views, title: str, sections: list[Section], figures: list[str],
              f"<p class='meta'>failbench {_e(h['version'])} · matrix <code>{_e(h['matrix'])}</code> · config hash "
              f"<code>{_e(h['config_hash'])}</code> · published {_e(h['date'])}</p>"]
     if navigation:
+        if h.get("notes"):
+            parts.append(f"<section class='notes'>{MarkdownIt('commonmark').enable('table').render(h['notes'])}"
+                         f"</section>")
         parts.append(_links("Detectors", "detectors", views.detectors))
         parts.append(_links("Protocols", "protocols", views.protocols))
     for section in sections:

@@ -94,6 +94,29 @@ class Views:
             latency = self.report.tables["latency"]
             sections.append(Section("Cost per step: one online monitor update and batch scoring (µs, median "
                                     "over cells)", latency))
+        if detector is None and protocol is None:
+            sections += self.ablations()
+        return sections
+
+    def ablations(self) -> list[Section]:
+        """The Tri-Info studies the matrix ran: metric sets, GRU against LogReg per metric, W and k sweeps."""
+        tables = self.report.tables
+        studies = [
+            ("Tri-Info metric sets (AUC, ID and OOD protocols)", tables["ablation"], ["group", "metrics"],
+             "setting", "triplet: H(A), I(A;A'), I(S,S';A); all eight: the whole family; single: one metric."),
+            ("One metric: GRU against logistic regression (AUC)", tables["logreg_vs_gru"], ["metric", "model"],
+             "setting", "The same single metric fed to the per-signal GRU or to a memoryless logistic regression."),
+            ("Sensitivity to the window W (AUC)", tables["sensitivity_window"], ["protocol_label", "metrics"],
+             "window", "Other swept parameters averaged; one row per protocol and metric set."),
+            ("Sensitivity to k, the neighbour count (AUC)", tables["sensitivity_k"], ["protocol_label", "metrics"],
+             "k", "Other swept parameters averaged; one row per protocol and metric set."),
+        ]
+        sections = []
+        for title, table, index, columns, note in studies:
+            if not table.empty:
+                wide = mean_std_pivot(table, index, columns, "auc")
+                wide.columns.name = None
+                sections.append(Section(title, wide.reset_index(), note))
         return sections
 
     # -- figures --------------------------------------------------------------------------------------
@@ -114,6 +137,8 @@ class Views:
                  f"published {h['date']}", "",
                  "Stores: " + ", ".join(f"`{name}` ({fingerprint})" for name, fingerprint in h["stores"].items()),
                  ""]
+        if h.get("notes"):
+            lines += [h["notes"].strip(), ""]
         for section in self.sections():
             lines += [f"## {section.title}", "", section.markdown(), ""]
             if section.note:

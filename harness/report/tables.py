@@ -66,14 +66,23 @@ def ba_curve_table(cells: pd.DataFrame) -> pd.DataFrame:
 def sensitivity_table(cells: pd.DataFrame, parameter: str) -> pd.DataFrame:
     """AUC against ``parameter`` (``window`` or ``k``) for each detector id, metric set and protocol that varies it.
 
-    Other swept parameters are averaged over; cells of another metric set (a single-metric ablation of
-    the same detector) are lines of their own, not averaged in.
+    The other of the two is held at its most common value in the line (a W sweep at the default k and a
+    k sweep at the default W can share the default cell); cells of another metric set (a single-metric
+    ablation of the same detector) are lines of their own.
     """
+    other = {"window": "k", "k": "window"}[parameter]
     per_cell = _per_cell(cells).dropna(subset=[parameter]).assign(metrics=lambda f: f["metrics"].fillna(""))
     keys = ["detector_id", "metrics", "protocol_label"]
+    held = per_cell[other].isna() | (per_cell[other] == per_cell.groupby(keys)[other].transform(_mode))
+    per_cell = per_cell[held]
     varied = per_cell.groupby(keys)[parameter].transform("nunique") > 1
     table = _mean_std(per_cell[varied], [*keys, parameter], "auc")
     return table.astype({parameter: int})
+
+
+def _mode(values: pd.Series) -> float:
+    counts = values.value_counts()
+    return counts.index[0] if len(counts) else np.nan
 
 
 def _setting(ood: pd.Series) -> pd.Series:

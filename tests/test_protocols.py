@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import textwrap
+import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -228,3 +232,43 @@ def test_a_single_class_test_set_is_not_applicable(workspace, tmp_path):
     summary = run_matrix(matrix, tmp_path / "run")
     (result,) = load_results(tmp_path / "run")
     assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"]
+
+
+def _children(pid: int) -> list[int]:
+    """Live child processes of ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def test_workers_end_when_the_runner_is_killed(workspace, tmp_path):
+    runner = subprocess.Popen([str(Path(sys.executable).with_name("failbench")), "run", str(workspace / "matrix.toml"),
+                               "--out", str(tmp_path / "run"), "--workers", "2"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_children(runner.pid)) < 3 and time.monotonic() < deadline:  # two workers and a resource tracker
+            time.sleep(0.2)
+        workers = _children(runner.pid)
+        assert len(workers) >= 3, "the runner never started its worker pool"
+        time.sleep(3)  # let the workers pick up cells
+    finally:
+        runner.kill()
+        runner.wait()
+    deadline = time.monotonic() + 20
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [pid for pid in workers if _alive(pid)], "workers outlived the killed runner"

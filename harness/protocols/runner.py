@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -173,10 +174,24 @@ def _local_outcomes(tasks: list[Task], workers: int) -> Iterable[tuple[Task, Cel
         for task in tasks:
             yield task, execute_task(task)
         return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=exit_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(execute_task, task): task for task in tasks}
         for future in as_completed(futures):
             yield futures[future], future.result()
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Worker initializer: end this worker as soon as the runner that spawned it is gone (even after kill -9).
+
+    Without it a killed runner leaves its workers computing cells nobody will write.
+    """
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _ray_outcomes(tasks: list[Task], workers: int, address: str | None) -> Iterable[tuple[Task, CellOutcome]]:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+import harness
 from harness.data import Rollout
 
 
@@ -24,3 +27,21 @@ TINY_ACT = {"dim_model": 32, "dim_feedforward": 64, "n_heads": 2, "n_encoder_lay
             "chunk_size": 10, "n_action_steps": 5}
 TINY_DIFFUSION = {"down_dims": [16, 32], "horizon": 8, "n_action_steps": 4, "num_inference_steps": 3,
                   "diffusion_step_embed_dim": 16}
+
+
+class EnvCache:
+    """Envs built once per test module (a ManiSkill or MuJoCo scene takes seconds) and closed at its end."""
+
+    def __init__(self) -> None:
+        self._envs: dict[tuple[str, str], Any] = {}
+
+    def get(self, env_id: str, **options: Any) -> Any:
+        key = (env_id, repr(sorted(options.items())))
+        if key not in self._envs:
+            self._envs[key] = harness.make_env(env_id, seed=0, **options)
+        return self._envs[key]
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()

@@ -17,26 +17,21 @@ from harness.collect import EpisodePool, EpisodeSpec, expert_policy, run_episode
 from plugins.envs.aloha_convention import ARM_HIGH, ARM_LOW, GRIPPER_DIMS, joint_command, normalized_action
 from plugins.envs.aloha_sim import SUCCESS_REWARD
 from plugins.envs.tasks import ALOHA_STATE_LAYOUT, FAMILIES, TASKS
+from tests.helpers import EnvCache
 
 TASK_IDS = [spec.env_id for spec in TASKS if spec.simulator == "aloha"]
 TRANSFER, INSERTION = "aloha:transfer_cube", "aloha:insertion"
-_ENVS: dict[tuple[str, str], object] = {}
+_ENVS = EnvCache()
 
 
 def _env(env_id: str, obs_mode: str = "state"):
-    key = (env_id, obs_mode)
-    if key not in _ENVS:
-        options = {"obs_mode": "rgb", "image_size": (96, 128)} if obs_mode == "rgb" else {}
-        _ENVS[key] = harness.make_env(env_id, seed=0, **options)
-    return _ENVS[key]
+    return _ENVS.get(env_id, **({"obs_mode": "rgb", "image_size": (96, 128)} if obs_mode == "rgb" else {}))
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _close_envs():
     yield
-    for env in _ENVS.values():
-        env.close()
-    _ENVS.clear()
+    _ENVS.close()
 
 
 def _run(env, seed: int, inject=None, randomize=None):

@@ -13,23 +13,17 @@ import harness
 from harness.errors import UnknownPluginError
 from harness.registry import default_registry
 from plugins.envs.tasks import FAMILIES, STATE_LAYOUT, TASKS
+from tests.helpers import EnvCache
 
 TASK_IDS = [spec.env_id for spec in TASKS if spec.embodiment.name == "panda"]  # ALOHA: tests/test_envs_aloha.py
-_ENVS: dict[str, object] = {}
-
-
-def _env(env_id: str):
-    if env_id not in _ENVS:
-        _ENVS[env_id] = harness.make_env(env_id, seed=0)
-    return _ENVS[env_id]
+_ENVS = EnvCache()
+_env = _ENVS.get
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _close_envs():
     yield
-    for env in _ENVS.values():
-        env.close()
-    _ENVS.clear()
+    _ENVS.close()
 
 
 def _expert_episode(env, seed: int) -> tuple[bool, int]:

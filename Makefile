@@ -9,7 +9,7 @@ export MS_SKIP_ASSET_DOWNLOAD_PROMPT := 1
 # MuJoCo (ALOHA tasks) renders headless through Mesa's EGL.
 export MUJOCO_GL := egl
 
-.PHONY: setup demo test test-slow bench
+.PHONY: setup demo test test-slow bench benchmark-v1
 
 setup:
 	@bash scripts/setup.sh
@@ -25,3 +25,7 @@ test-slow: setup
 
 bench: setup
 	$(VENV)/bin/python -m pytest benchmarks --benchmark-only --benchmark-columns=min,median,max,rounds
+
+# The published v1 benchmark (leaderboards/v1): train, collect, run, report, publish; resumable.
+benchmark-v1: setup
+	bash benchmarks/suites/v1.sh all

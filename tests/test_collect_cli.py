@@ -110,3 +110,14 @@ def test_full_length_runs_to_the_step_limit_and_labels_success_at_any_step(tmp_p
     assert list(full_set.lengths()) == [50, 50, 50]
     assert [info.success for info in full_set.infos] == [info.success for info in ended_set.infos] == [True] * 3
     assert {info.meta["env_options"]["terminate_on_success"] for info in full_set.infos} == {False}
+
+
+def test_a_source_is_not_resumed_with_other_env_options(tmp_path):
+    out = tmp_path / "store"
+    collect(ENV, PolicyRef("scripted"), out, episodes=1, workers=1)  # API defaults: episodes end at success
+    same = _run(_collect_command(out, "--policy", "scripted", "--episodes", "2", "--workers", "1"))
+    assert same.returncode == 0 and "1 already in" in same.stdout, same.stdout
+    other = _run(_collect_command(out, "--policy", "scripted", "--episodes", "3", "--workers", "1", "--full-length"))
+    assert other.returncode == 2
+    assert "collected with env options" in other.stdout and "terminate_on_success" in other.stdout
+    assert len(RolloutStore(out)) == 2

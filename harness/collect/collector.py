@@ -184,6 +184,7 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
     store = store if isinstance(store, RolloutStore) else RolloutStore(store, create=True)
     jobs = plan(env_id, policy, episodes=episodes, inject=inject, seed=seed, env_options=env_options,
                 max_steps=max_steps)
+    _check_same_env_options(store, env_id, policy.name, dict(env_options or {}))
     todo = [job for job in jobs if job.episode_id not in store]
     start = time.monotonic()
     errored: list[EpisodeResult] = []  # finished episodes are not kept: a long collection would hold them all
@@ -210,6 +211,28 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
     errors = replace(summarize_errors(errored), total=done)
     return CollectSummary(store.path, len(jobs), len(jobs) - len(todo), len(written), successes, steps,
                           time.monotonic() - start, errors, written)
+
+
+def _check_same_env_options(store: RolloutStore, env_id: str, policy_name: str, options: dict[str, Any]) -> None:
+    """Refuse to mix, in one source, episodes collected under other env options (e.g. ``--full-length``).
+
+    The episode key leaves the options out, so a rerun with other options would otherwise resume the
+    source with episodes of another kind. Episodes stored without recorded options are not compared.
+    """
+    wanted = _effective_env_options(options)
+    for info in store.infos():
+        stored = info.meta.get("env_options")
+        if info.env == env_id and info.policy == policy_name and stored is not None:
+            if _effective_env_options(stored) != wanted:
+                raise ValueError(f"{store.path}: episode {info.episode_id!r} of ({policy_name}, {env_id}) was "
+                                 f"collected with env options {stored}, this run uses {options}; collect into "
+                                 f"another store or with the same options (e.g. --full-length)")
+            return
+
+
+def _effective_env_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Env options with the defaults filled in, as JSON values, so that equal settings compare equal."""
+    return json.loads(json.dumps({"obs_mode": "state", "terminate_on_success": True, **options}, default=str))
 
 
 def _run(jobs: list[CollectJob], *, executor: Executor, workers: int, timeout_s: float, address: str | None,

@@ -9,6 +9,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -272,3 +273,15 @@ def test_workers_end_when_the_runner_is_killed(workspace, tmp_path):
     while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not [pid for pid in workers if _alive(pid)], "workers outlived the killed runner"
+
+
+def test_an_alpha_the_calibration_set_cannot_support_is_na_not_an_error():
+    from harness.data import NotApplicableError
+    from harness.protocols.cells import calibrate_alphas
+
+    curves = [np.linspace(0, 1, 20) + i / 100 for i in range(10)]  # 10 successes: α = 0.05 needs 19
+    thresholds, not_applicable = calibrate_alphas(curves, (0.05, 0.1, 0.2))
+    assert sorted(thresholds) == [0.1, 0.2] and list(not_applicable) == ["0.05"]
+    assert "needs at least 19 successful calibration rollouts; got 10" in not_applicable["0.05"]
+    with pytest.raises(NotApplicableError, match="needs at least 19"):
+        calibrate_alphas(curves, (0.05,))

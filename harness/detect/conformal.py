@@ -42,6 +42,10 @@ METHODS = ("pointwise", "band")
 TIE_TOLERANCE = 1e-9
 
 
+class CalibrationSizeError(ValueError):
+    """Too few calibration successes for the finite-sample quantile at this α (the message states the minimum)."""
+
+
 def progress_of(length: int) -> np.ndarray:
     """Normalised time of each step of a rollout of ``length`` steps."""
     return np.linspace(0.0, 1.0, length) if length > 1 else np.zeros(1)
@@ -97,8 +101,9 @@ class FunctionalCP:
         n = len(curves)
         rank = conformal_rank(n, self.alpha)
         if rank > n:
-            raise ValueError(f"FunctionalCP(alpha={self.alpha}) needs at least {minimum_calibration_size(self.alpha)} "
-                             f"successful calibration rollouts; got {n}")
+            raise CalibrationSizeError(f"FunctionalCP(alpha={self.alpha}) needs at least "
+                                       f"{minimum_calibration_size(self.alpha)} successful calibration rollouts; "
+                                       f"got {n}")
         self.threshold_ = np.sort(curves, axis=0)[rank - 1]
 
     def _fit_band(self, curves: np.ndarray) -> None:
@@ -107,9 +112,10 @@ class FunctionalCP:
         n_cal = n - n_train
         needed = minimum_calibration_size(self.alpha)
         if n_cal < needed:
-            raise ValueError(f"FunctionalCP(alpha={self.alpha}, method='band') needs at least {needed} calibration "
-                             f"curves after the {self.band_train_fraction:.0%} modulation split, i.e. "
-                             f"{needed + max(1, math.ceil(self.band_train_fraction * needed))} successes; got {n}")
+            raise CalibrationSizeError(
+                f"FunctionalCP(alpha={self.alpha}, method='band') needs at least {needed} calibration curves after "
+                f"the {self.band_train_fraction:.0%} modulation split, i.e. "
+                f"{needed + max(1, math.ceil(self.band_train_fraction * needed))} successes; got {n}")
         order = np.random.default_rng(self.seed).permutation(n)
         train, cal = curves[order[:n_train]], curves[order[n_train:]]
         self.mean_ = train.mean(axis=0)

@@ -29,7 +29,7 @@ import numpy as np
 
 from harness.contracts import NativelyCalibrated, step_records
 from harness.data import NotApplicableError, Rollout, RolloutSet
-from harness.detect.conformal import FunctionalCP, progress_of
+from harness.detect.conformal import CalibrationSizeError, FunctionalCP, progress_of
 from harness.detect.diagnosis import can_diagnose
 from harness.errors import MonitorUnavailableError
 from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, task_min_lengths
@@ -49,7 +49,7 @@ class CellOutcome:
     per-step score curve), ``length`` and ``scored_length`` (the steps the
     metrics read, after the cut to the task's shortest episode), the injected
     ``failure_mode`` and ``failure_onset`` (or None), the harness's first
-    ``alarm_step`` at the first α (or None), for detectors that diagnose the
+    ``alarm_step`` at the first calibrated α (or None), for detectors that diagnose the
     ``diagnosed_mode``, and for GRU-pipeline detectors the normalised
     ``signals`` (T, m) that fed the GRUs.
     """
@@ -122,7 +122,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(calibration), shortest)
         cut_test = truncate_to_task_min_length(test_scores, _tasks(split.test), shortest)
         labels = split.test.labels()
-        thresholds = {alpha: FunctionalCP(alpha).fit(cut_calibration) for alpha in cell.alphas}
+        thresholds, result["alphas_na"] = calibrate_alphas(cut_calibration, cell.alphas)
         result["metrics"] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
                              for alpha, cp in thresholds.items()}
         if isinstance(detector, NativelyCalibrated):
@@ -130,13 +130,14 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
         result["status"] = "ok"
         result["thresholds"] = {str(alpha): cp.to_state() for alpha, cp in thresholds.items()}
-        first = thresholds[cell.alphas[0]]
+        first_alpha = next(iter(thresholds))
+        first = thresholds[first_alpha]
         columns = {"episode_id": split.test.episode_ids, "label": labels.tolist(), "scores": test_scores,
                    "length": split.test.lengths().tolist(), "scored_length": [len(curve) for curve in cut_test],
                    "failure_mode": [info.failure_mode for info in split.test.infos],
                    "failure_onset": [info.failure_onset for info in split.test.infos],
                    "alarm_step": [first.alarm_step(curve) for curve in cut_test],
-                   "diagnosed_mode": _diagnoses(detector, split.calibration, split.test, cell.alphas[0]),
+                   "diagnosed_mode": _diagnoses(detector, split.calibration, split.test, first_alpha),
                    "signals": _signals(detector, split.test)}
         if hasattr(detector, "signal_names"):
             result["signal_names"] = list(detector.signal_names)
@@ -146,6 +147,24 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
     except Exception as error:  # recorded, retried on the next run
         result.update(status="error", reason=f"{type(error).__name__}: {error}", traceback=traceback.format_exc())
     return CellOutcome(result)
+
+
+def calibrate_alphas(calibration_scores: list[np.ndarray], alphas: Sequence[float]
+                     ) -> tuple[dict[float, FunctionalCP], dict[str, str]]:
+    """A FunctionalCP per α the calibration successes can support, and why the others are n/a.
+
+    α = 0.05 needs 19 successes; a cell whose calibration set holds fewer still reports AUC and the
+    larger α. With no α feasible the cell is n/a.
+    """
+    thresholds, not_applicable = {}, {}
+    for alpha in alphas:
+        try:
+            thresholds[alpha] = FunctionalCP(alpha).fit(calibration_scores)
+        except CalibrationSizeError as error:
+            not_applicable[str(alpha)] = str(error)
+    if not thresholds:
+        raise NotApplicableError(f"n/a: {next(iter(not_applicable.values()))}")
+    return thresholds, not_applicable
 
 
 def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: float) -> list[str | None]:

@@ -83,7 +83,8 @@ def episode_view(run_dir: str | os.PathLike[str], episode_id: str | None = None,
                              f"{cell['detector']} / seed {cell['seed']}; its test episodes include "
                              f"{rows['episode_id'].head(5).tolist()}")
     row = match.iloc[0]
-    alpha = float(cell["alphas"][0]) if alpha is None else alpha
+    calibrated = [a for a in cell["alphas"] if str(a) in cell.get("thresholds", {})]
+    alpha = float(calibrated[0]) if alpha is None and calibrated else alpha
     if str(alpha) not in cell.get("thresholds", {}):
         raise DashboardError(f"α={alpha} was not calibrated in this run; choose from {cell['alphas']}")
     cp = FunctionalCP.from_state(cell["thresholds"][str(alpha)])

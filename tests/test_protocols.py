@@ -285,3 +285,22 @@ def test_an_alpha_the_calibration_set_cannot_support_is_na_not_an_error():
     assert "needs at least 19 successful calibration rollouts; got 10" in not_applicable["0.05"]
     with pytest.raises(NotApplicableError, match="needs at least 19"):
         calibrate_alphas(curves, (0.05,))
+
+
+def test_a_native_rule_that_cannot_calibrate_an_alpha_leaves_only_that_alpha_out():
+    from harness.detect.conformal import CalibrationSizeError
+    from harness.protocols.cells import _native_metrics
+
+    class BandNeedsMany:
+        def calibrate_native(self, calibration, *, alpha):
+            if alpha < 0.1:
+                raise CalibrationSizeError(f"alpha={alpha} needs at least 19")
+
+        def native_alarm_steps(self, test):
+            return [3 if info.success is False else None for info in test.infos]
+
+    test = make_synthetic_rollouts(10, seed=0)
+    shortest = {info.task: 40 for info in test.infos}
+    metrics, not_applicable = _native_metrics(BandNeedsMany(), test, test, (0.05, 0.1, 0.2), shortest)
+    assert sorted(metrics) == ["0.1", "0.2"] and not_applicable == {"0.05": "alpha=0.05 needs at least 19"}
+    assert metrics["0.1"]["tpr"] == 1.0 and metrics["0.1"]["tnr"] == 1.0

@@ -126,7 +126,8 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         result["metrics"] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
                              for alpha, cp in thresholds.items()}
         if isinstance(detector, NativelyCalibrated):
-            result["native"] = _native_metrics(detector, split.calibration, split.test, cell.alphas, shortest)
+            result["native"], result["native_alphas_na"] = _native_metrics(detector, split.calibration, split.test,
+                                                                           cell.alphas, shortest)
         result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
         result["status"] = "ok"
         result["thresholds"] = {str(alpha): cp.to_state() for alpha, cp in thresholds.items()}
@@ -202,12 +203,20 @@ def _tasks(rollouts: RolloutSet) -> list[str]:
 
 
 def _native_metrics(detector: NativelyCalibrated, calibration: RolloutSet, test: RolloutSet,
-                    alphas: Sequence[float], shortest: dict[str, int]) -> dict[str, Any]:
-    """BA versus progress and first-alarm statistics under the detector's own rule, per α."""
+                    alphas: Sequence[float], shortest: dict[str, int]) -> tuple[dict[str, Any], dict[str, str]]:
+    """BA versus progress and first-alarm statistics under the detector's own rule, per α it can calibrate.
+
+    An α whose rule needs more calibration successes than there are is left out, with the reason in the
+    second dict (as ``alphas_na`` does for the functional CP).
+    """
     labels = test.labels()
-    out = {}
+    out, not_applicable = {}, {}
     for alpha in alphas:
-        detector.calibrate_native(calibration, alpha=alpha)
+        try:
+            detector.calibrate_native(calibration, alpha=alpha)
+        except CalibrationSizeError as error:
+            not_applicable[str(alpha)] = str(error)
+            continue
         progress = np.full(len(test), np.nan)
         for index, (step, info) in enumerate(zip(detector.native_alarm_steps(test), test.infos)):
             length = shortest[info.task]
@@ -215,4 +224,4 @@ def _native_metrics(detector: NativelyCalibrated, calibration: RolloutSet, test:
                 progress[index] = progress_of(length)[step]
         out[str(alpha)] = {"ba_vs_progress": dict(zip(map(str, PROGRESS_POINTS), balanced_accuracy_vs_progress(
             progress, labels, PROGRESS_POINTS).tolist())), **alarm_stats(progress, labels).as_dict()}
-    return out
+    return out, not_applicable

@@ -103,13 +103,14 @@ class Views:
         tables = self.report.tables
         studies = [
             ("Tri-Info metric sets (AUC, ID and OOD protocols)", tables["ablation"], ["group", "metrics"],
-             "setting", "triplet: H(A), I(A;A'), I(S,S';A); all eight: the whole family; single: one metric."),
+             "setting", "At the default W and k. triplet: H(A), I(A;A'), I(S,S';A); all eight: the whole family; "
+                        "single: one metric."),
             ("One metric: GRU against logistic regression (AUC)", tables["logreg_vs_gru"], ["metric", "model"],
              "setting", "The same single metric fed to the per-signal GRU or to a memoryless logistic regression."),
             ("Sensitivity to the window W (AUC)", tables["sensitivity_window"], ["protocol_label", "metrics"],
-             "window", "Other swept parameters averaged; one row per protocol and metric set."),
+             "window", "k held at its most common (default) value; one row per protocol and metric set."),
             ("Sensitivity to k, the neighbour count (AUC)", tables["sensitivity_k"], ["protocol_label", "metrics"],
-             "k", "Other swept parameters averaged; one row per protocol and metric set."),
+             "k", "W held at its most common (default) value; one row per protocol and metric set."),
         ]
         sections = []
         for title, table, index, columns, note in studies:

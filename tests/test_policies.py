@@ -136,3 +136,19 @@ def test_image_policies_train_and_act_on_rendered_observations(tmp_path, policy_
     assert not result.errored, result.error
     assert result.records["state_emb"].shape == (12, state_dim)  # ACT: pooled encoder; Diffusion: rgb_encoder
     assert all(np.isfinite(values).all() for values in result.records.values())
+
+
+@pytest.mark.parametrize("policy_id, overrides", [("lerobot-act", TINY_ACT), ("lerobot-diffusion", TINY_DIFFUSION)])
+def test_policies_train_on_aloha_demos_and_act_in_joint_space(tmp_path, policy_id, overrides):
+    env_id = "aloha:transfer_cube"
+    train_policy(policy_id, env_id, tmp_path / "ckpt", demos=1, steps=2, batch_size=4, overrides=overrides)
+    dataset = json.loads((tmp_path / "ckpt" / "demos" / "meta" / "info.json").read_text())
+    features = dataset["features"]
+    assert features["action"]["shape"] == [14] and features["observation.state"]["shape"] == [14]
+    assert dataset["fps"] == 50 and dataset["total_frames"] > 100  # one expert episode of the 400-step task
+    options = (("samples", 2),) if policy_id == "lerobot-diffusion" else ()
+    result = run_episode(EpisodeSpec(env_id, 0, policy=PolicyRef(policy_id, str(tmp_path / "ckpt"), options),
+                                     max_steps=12))
+    assert not result.errored, result.error
+    assert result.actions.shape == (12, 14) and result.records["action_emb"].shape[0] == 12
+    assert all(np.isfinite(values).all() for values in result.records.values())

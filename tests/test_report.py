@@ -235,15 +235,15 @@ def test_sensitivity_holds_the_other_parameter_at_its_default():
     assert k.to_dict() == pytest.approx({3: 0.505, 5: 0.705, 8: 0.905})
 
 
-def test_ablation_rows_use_the_default_window_and_k():
+def test_ablation_rows_use_the_default_window_and_k_on_shared_protocols():
     from harness.report.tables import ablation_table
 
     triplet = ",".join(TRIPLET)
     rows = [(triplet, 30, 5, 0.70), (triplet, 30, 5, 0.72), (triplet, 10, 5, 0.30), (triplet, 30, 8, 0.90),
-            ("h_a", 30, 5, 0.55)]
+            ("h_a", 30, 5, 0.55), (triplet, 30, 5, 0.10, "triplet-only protocol")]
     cells = pd.DataFrame([{"cell": f"c{i}", "rule": "fcp", "detector_id": "tri-info", "metrics": metrics, "ood": False,
-                           "protocol_label": "id", "window": w, "k": k, "auc": auc}
-                          for i, (metrics, w, k, auc) in enumerate(rows)])
+                           "protocol_label": protocol[0] if protocol else "id", "window": w, "k": k, "auc": auc}
+                          for i, (metrics, w, k, auc, *protocol) in enumerate(rows)])
     table = ablation_table(cells).set_index("group")
     assert table.loc["triplet", "auc_mean"] == pytest.approx(0.71) and table.loc["triplet", "n"] == 2
     assert table.loc["single", "auc_mean"] == pytest.approx(0.55)

@@ -112,12 +112,14 @@ def metric_group(metrics: str) -> str:
 def ablation_table(cells: pd.DataFrame) -> pd.DataFrame:
     """Tri-Info AUC by metric set (triplet, pairs, singles, all eight), ID and OOD.
 
-    Only cells at the protocol's most common W and k count, so W and k sweeps do not blur the triplet's row.
+    Only cells at the protocol's most common W and k count, so W and k sweeps do not blur the triplet's row,
+    and only protocols where more than one metric set ran, so every row averages the same protocols.
     """
     per_cell = _per_cell(cells)
     tri = per_cell[per_cell["detector_id"].str.startswith(TRI_INFO_PREFIX)].dropna(subset=["metrics"])
     for parameter in ("window", "k"):
         tri = tri[tri[parameter] == tri.groupby("protocol_label")[parameter].transform(_mode)]
+    tri = tri[tri.groupby("protocol_label")["metrics"].transform("nunique") > 1]
     tri = tri.assign(group=tri["metrics"].map(metric_group), setting=_setting(tri["ood"]))
     return _mean_std(tri, ["group", "metrics", "setting"], "auc")
 

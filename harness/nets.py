@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy.special import expit
 
 Layer = Callable[[np.ndarray], np.ndarray]
 
@@ -58,9 +59,9 @@ def numpy_layers(module: Any) -> list[Layer]:
         elif isinstance(layer, nn.ReLU):
             layers.append(lambda x: np.maximum(x, 0.0))
         elif isinstance(layer, nn.SiLU):
-            layers.append(lambda x: x / (1.0 + np.exp(-x)))
+            layers.append(lambda x: x * expit(x))
         elif isinstance(layer, nn.Sigmoid):
-            layers.append(lambda x: 1.0 / (1.0 + np.exp(-x)))
+            layers.append(expit)
         elif not isinstance(layer, nn.Dropout):  # dropout is the identity at inference
             raise TypeError(f"no NumPy counterpart for {type(layer).__name__}")
     return layers

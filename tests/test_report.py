@@ -6,6 +6,7 @@ expert with injected freeze, drift and drop.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shutil
@@ -195,6 +196,9 @@ def test_dashboard_and_gallery(run, tmp_path):
     assert view.alarm_step == (None if pd.isna(failed["alarm_step"]) else failed["alarm_step"])
     assert view.failure_mode == failed["failure_mode"] and view.diagnosed_mode == failed["diagnosed_mode"]
     assert np.isfinite(view.threshold[:failed["scored_length"]]).all()
+    assert view.title().splitlines()[0] == f"{failed['episode_id']} (failure)"
+    assert f"injected {failed['failure_mode']} @ " in view.title()
+    assert "injected" not in dataclasses.replace(view, failure_mode="none", failure_onset=None).title()
     png, page = write_dashboard(view, tmp_path / "dash")
     assert png.read_bytes()[:4] == b"\x89PNG" and png.name in page.read_text()
 

@@ -48,6 +48,15 @@ class EpisodeView:
     failure_mode: str | None
     failure_onset: int | None
 
+    def title(self) -> str:
+        """Two lines: the episode and its outcome; the alarm, the diagnosis and any injected mode with its onset."""
+        outcome = "failure" if self.label else "success"
+        alarm = f"alarm @ {self.alarm_step}" if self.alarm_step is not None else "no alarm"
+        diagnosed = f", diagnosed {self.diagnosed_mode}" if self.diagnosed_mode else ""
+        injected = (f", injected {self.failure_mode} @ {self.failure_onset}"
+                    if self.failure_mode not in (None, "none") else "")
+        return f"{self.episode_id} ({outcome})\n{alarm}{diagnosed}{injected}"
+
     def facts(self) -> dict[str, Any]:
         return {"episode": self.episode_id, "protocol": self.protocol, "detector": self.detector, "seed": self.seed,
                 "α": self.alpha, "outcome": "failure" if self.label else "success",
@@ -116,11 +125,7 @@ def _draw(view: EpisodeView, axes_signals: Any, axes_score: Any) -> None:
     axes_score.set_xlabel("step")
     axes_score.set_ylabel("score")
     axes_score.legend(fontsize=7, loc="upper left")
-    outcome = "failure" if view.label else "success"
-    alarm = f"alarm @ {view.alarm_step}" if view.alarm_step is not None else "no alarm"
-    injected = f", injected {view.failure_mode} @ {view.failure_onset}" if view.failure_mode else ""
-    diagnosed = f", diagnosed {view.diagnosed_mode}" if view.diagnosed_mode else ""
-    axes_signals.set_title(f"{view.episode_id} ({outcome}): {alarm}{diagnosed}{injected}", fontsize=9)
+    axes_signals.set_title(view.title(), fontsize=9)
 
 
 def write_dashboard(view: EpisodeView, out: str | os.PathLike[str]) -> tuple[Path, Path]:

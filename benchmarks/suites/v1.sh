@@ -5,8 +5,8 @@
 #
 # Every stage is resumable: a finished checkpoint folder is skipped (train-policy writes it atomically),
 # `failbench collect` and `failbench run` skip what is already stored, so after a crash, a kill or the
-# end of a session the same command goes on where it stopped. Outputs: runs/v1/ (checkpoints, the
-# rollout store, the run) and the published leaderboard in leaderboards/v1/.
+# end of a session the same command goes on where it stopped, as long as runs/v1 is kept (it is not
+# tracked). Outputs: runs/v1/ (checkpoints, the rollout store, the run) and leaderboards/v1/.
 #
 # Sources (policy, simulator, task), 150 episodes each: 90 with no injection (natural failures) and
 # 20 each with freeze, drift and a task-specific third mode (knock; drop on pick). Episodes run to the
@@ -79,7 +79,7 @@ stage_train_collect() {
   $FB inspect "$STORE"
 }
 
-stage_run() {  # 756 cells, two at a time, one torch thread each
+stage_run() {  # 732 cells, two at a time, one torch thread each
   OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $FB run benchmarks/suites/v1.toml --out "$OUT/run" --workers 2
 }
 

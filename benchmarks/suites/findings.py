@@ -16,6 +16,7 @@ import pandas as pd
 from harness.info.metrics import TRIPLET
 from harness.report import build_tables
 from harness.report.frame import cells_frame, read_run
+from harness.report.tables import one_row_per_cell
 
 
 def _markdown(frame: pd.DataFrame, digits: int = 3) -> str:
@@ -47,9 +48,8 @@ def window_sweep(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
 
 def detectors_by_protocol_kind(results: list[dict]) -> pd.DataFrame:
     """Each default detector's mean AUC per protocol kind and over all OOD cells, ranked by the latter."""
-    cells = cells_frame(results)
-    per_cell = cells[cells["rule"] == "fcp"].drop_duplicates("cell")
-    default = per_cell[per_cell["detector"] == per_cell["detector_id"]]
+    cells = one_row_per_cell(cells_frame(results))
+    default = cells[cells["detector"] == cells["detector_id"]]
     wide = default.pivot_table(index="detector", columns="kind", values="auc", aggfunc="mean")
     wide["OOD"] = default[default["ood"]].groupby("detector")["auc"].mean()
     wide["OOD rank"] = wide["OOD"].rank(ascending=False, method="min")

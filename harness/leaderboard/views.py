@@ -103,8 +103,8 @@ class Views:
         tables = self.report.tables
         studies = [
             ("Tri-Info metric sets (AUC, ID and OOD protocols)", tables["ablation"], ["group", "metrics"],
-             "setting", "At the default W and k. triplet: H(A), I(A;A'), I(S,S';A); all eight: the whole family; "
-                        "single: one metric."),
+             "setting", "At the default W and k, on the protocols where more than one metric set ran. triplet: H(A), "
+                        "I(A;A'), I(S,S';A); all eight: the whole family; single: one metric."),
             ("One metric: GRU against logistic regression (AUC)", tables["logreg_vs_gru"], ["metric", "model"],
              "setting", "The same single metric fed to the per-signal GRU or to a memoryless logistic regression."),
             ("Sensitivity to the window W (AUC)", tables["sensitivity_window"], ["protocol_label", "metrics"],

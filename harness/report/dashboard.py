@@ -48,18 +48,21 @@ class EpisodeView:
     failure_mode: str | None
     failure_onset: int | None
 
+    @property
+    def outcome(self) -> str:
+        return "failure" if self.label else "success"
+
     def title(self) -> str:
         """Two lines: the episode and its outcome; the alarm, the diagnosis and any injected mode with its onset."""
-        outcome = "failure" if self.label else "success"
         alarm = f"alarm @ {self.alarm_step}" if self.alarm_step is not None else "no alarm"
         diagnosed = f", diagnosed {self.diagnosed_mode}" if self.diagnosed_mode else ""
         injected = (f", injected {self.failure_mode} @ {self.failure_onset}"
                     if self.failure_mode not in (None, "none") else "")
-        return f"{self.episode_id} ({outcome})\n{alarm}{diagnosed}{injected}"
+        return f"{self.episode_id} ({self.outcome})\n{alarm}{diagnosed}{injected}"
 
     def facts(self) -> dict[str, Any]:
         return {"episode": self.episode_id, "protocol": self.protocol, "detector": self.detector, "seed": self.seed,
-                "α": self.alpha, "outcome": "failure" if self.label else "success",
+                "α": self.alpha, "outcome": self.outcome,
                 "first alarm (step)": self.alarm_step, "diagnosed mode": self.diagnosed_mode,
                 "injected mode": self.failure_mode, "injected onset (step)": self.failure_onset}
 

@@ -20,7 +20,8 @@ from harness.report.frame import BA_COLUMNS
 TRI_INFO_PREFIX = "tri-info"
 
 
-def _per_cell(cells: pd.DataFrame) -> pd.DataFrame:
+def one_row_per_cell(cells: pd.DataFrame) -> pd.DataFrame:
+    """One row per cell (its functional-CP rows; AUC and the cell's fields do not depend on α)."""
     return cells[cells["rule"] == "fcp"].drop_duplicates("cell")
 
 
@@ -45,7 +46,7 @@ def mean_std_pivot(table: pd.DataFrame, index: str | list[str], columns: str | l
 
 def auc_table(cells: pd.DataFrame) -> pd.DataFrame:
     """AUC (max-pooled score) per detector and protocol."""
-    return _mean_std(_per_cell(cells), ["detector", "protocol_label"], "auc")
+    return _mean_std(one_row_per_cell(cells), ["detector", "protocol_label"], "auc")
 
 
 def alpha_table(cells: pd.DataFrame) -> pd.DataFrame:
@@ -71,7 +72,7 @@ def sensitivity_table(cells: pd.DataFrame, parameter: str) -> pd.DataFrame:
     ablation of the same detector) are lines of their own.
     """
     other = {"window": "k", "k": "window"}[parameter]
-    per_cell = _per_cell(cells).dropna(subset=[parameter]).assign(metrics=lambda f: f["metrics"].fillna(""))
+    per_cell = one_row_per_cell(cells).dropna(subset=[parameter]).assign(metrics=lambda f: f["metrics"].fillna(""))
     keys = ["detector_id", "metrics", "protocol_label"]
     held = per_cell[other].isna() | (per_cell[other] == per_cell.groupby(keys)[other].transform(_mode))
     per_cell = per_cell[held]
@@ -91,7 +92,7 @@ def _setting(ood: pd.Series) -> pd.Series:
 
 def logreg_vs_gru_table(cells: pd.DataFrame) -> pd.DataFrame:
     """Single-metric AUC of a logistic regression against the GRU pipeline, ID and OOD (the paper's layout)."""
-    per_cell = _per_cell(cells).dropna(subset=["metrics"])
+    per_cell = one_row_per_cell(cells).dropna(subset=["metrics"])
     single = per_cell[~per_cell["metrics"].str.contains(",")]
     model = single["detector_id"].map(lambda d: "LogReg" if d == "logreg" else
                                       "GRU" if d.startswith(TRI_INFO_PREFIX) else None)
@@ -115,7 +116,7 @@ def ablation_table(cells: pd.DataFrame) -> pd.DataFrame:
     Only cells at the protocol's most common W and k count, so W and k sweeps do not blur the triplet's row,
     and only protocols where more than one metric set ran, so every row averages the same protocols.
     """
-    per_cell = _per_cell(cells)
+    per_cell = one_row_per_cell(cells)
     tri = per_cell[per_cell["detector_id"].str.startswith(TRI_INFO_PREFIX)].dropna(subset=["metrics"])
     for parameter in ("window", "k"):
         tri = tri[tri[parameter] == tri.groupby("protocol_label")[parameter].transform(_mode)]
@@ -129,7 +130,7 @@ def latency_table(cells: pd.DataFrame) -> pd.DataFrame:
 
     The monitor cost is one inference in a control loop (empty for detectors without a streaming monitor).
     """
-    per_cell = _per_cell(cells).assign(window=lambda f: f["window"].fillna(-1).astype(int))
+    per_cell = one_row_per_cell(cells).assign(window=lambda f: f["window"].fillna(-1).astype(int))
     grouped = per_cell.groupby(["detector_id", "window"])
     out = grouped.agg(monitor_us_median=("monitor_step_us", "median"), batch_us_median=("score_per_step_us", "median"),
                       n=("cell", "count")).reset_index()

@@ -73,18 +73,18 @@ def list_plugins(
 
 @app.command()
 def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory.")]) -> None:
-    """Summarise a rollout store: episodes and success rate per source, dimensions, failure modes."""
+    """Summarise a rollout store: episodes and success rate per source, dimensions, failure modes, embeddings."""
     from harness.data import STEP_FIELDS, RolloutStore
     from harness.data.summary import summarize
 
     summaries = summarize(RolloutStore(store).read())
     table = Table(title=f"{store}: {sum(s.episodes for s in summaries)} episodes", title_justify="left")
-    for column in ("policy", "env", "domain", "episodes", "success", "mean T", "failure modes"):
+    for column in ("policy", "env", "domain", "episodes", "success", "mean T", "failure modes", "embeddings"):
         table.add_column(column, overflow="fold")
     for s in summaries:
         modes = ", ".join(f"{mode} {n}" for mode, n in s.failure_modes.items()) or "-"
         table.add_row(escape(s.policy), escape(s.env), escape(s.domain), str(s.episodes), f"{s.success_rate:.0%}",
-                      f"{s.mean_length:.1f}", modes)
+                      f"{s.mean_length:.1f}", modes, escape(" | ".join(s.embedding_rates)))
     console.print(table)
     fields = [name for name in STEP_FIELDS if any(name in s.shapes for s in summaries)]
     dims = Table(title="per-step dimensions", title_justify="left")

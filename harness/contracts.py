@@ -4,7 +4,14 @@ They are deliberately small. A detector is a scikit-learn-style estimator:
 hyperparameters in ``__init__``, ``fit`` learns attributes whose names end in
 ``_``, and ``score`` returns per-step failure scores. Calibration (conformal
 thresholds) is *not* a detector's job: the harness calibrates every detector
-the same way so comparisons are fair. Run
+the same way so comparisons are fair.
+
+**No opinion is NaN.** A score may be NaN at steps the detector cannot score
+yet, for example before its first full window. The harness treats NaN alike
+for every detector: such a step never alarms and takes no part in pooling
+(the max-pooled AUC), calibration (conformal thresholds), scaling or training
+losses; the report states each detector's first scored step. NaN is the only
+such value: ±Inf is an error. Run
 :func:`harness.testing.check_detector` on a new detector before publishing it.
 """
 
@@ -23,6 +30,9 @@ from harness.errors import MonitorUnavailableError, NotFittedError
 
 if TYPE_CHECKING:
     import gymnasium
+
+#: :attr:`PolicyPlugin.embedding_rate` of an embedding computed from each step's own observation.
+PER_STEP = "per step"
 
 
 @dataclass
@@ -84,11 +94,24 @@ class Detector(abc.ABC):
 
     @abc.abstractmethod
     def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        """Per-step failure scores: one float array of length T per rollout, higher = more likely to fail."""
+        """Per-step failure scores: one float array of length T per rollout, higher = more likely to fail.
+
+        NaN where the detector has no opinion yet (see the module notes).
+        """
 
     def monitor(self) -> Monitor:
-        """A streaming :class:`Monitor` of this fitted detector, for detectors that offer one."""
+        """A streaming :class:`Monitor` of this fitted detector, for detectors that offer one.
+
+        Detectors fitted per source may take a keyword ``source`` (a source fingerprint or policy name).
+        """
         raise MonitorUnavailableError(f"{type(self).__name__} has no streaming monitor")
+
+    def fit_notes(self) -> dict[str, str]:
+        """Facts about the last fit a reader of the results needs, e.g. how each source's projection was made.
+
+        The harness stores them with the cell's result. Default: none.
+        """
+        return {}
 
     # -- scikit-learn-style plumbing ------------------------------------------------------------
     @classmethod
@@ -179,10 +202,23 @@ class PolicyPlugin(abc.ABC):
     :class:`StepRecord` of that step, from which the collector builds a
     :class:`~harness.data.Rollout`. ``exec_horizon`` is how many steps of a
     predicted chunk are executed before the next prediction (None if the
-    policy predicts single actions).
+    policy predicts single actions); :attr:`embedding_rate` says how often
+    each embedding is computed.
     """
 
     exec_horizon: int | None = None
+
+    @property
+    def embedding_rate(self) -> dict[str, str]:
+        """How often ``state_emb`` and ``action_emb`` are computed: field -> a short description.
+
+        For example ``"per step"`` or ``"per call (held over exec_horizon=10
+        steps)"``: a held embedding repeats over the steps of a call, which a
+        detector of step-to-step change must know. The collector records it
+        in every episode's meta. Default: both per step, computed from each
+        step's own observation and decision.
+        """
+        return {"state_emb": PER_STEP, "action_emb": PER_STEP}
 
     @abc.abstractmethod
     def reset(self, seed: int) -> None:

@@ -42,7 +42,8 @@ def test_collect_act_checkpoint_with_injections(tmp_path):
     assert sorted(r.episode_id for r in rollouts) == sorted(
         f"{ENV}/lerobot-act:act/{mode}/seed-{seed}" for mode in ("none", "freeze:onset=3") for seed in (0, 1))
     for rollout in rollouts:
-        assert rollout.policy == "lerobot-act:act" and rollout.exec_horizon == 5
+        assert rollout.policy == "lerobot-act:act" and rollout.exec_horizon == 1  # temporal ensembling: every step
+        assert rollout.meta["embedding_rate"]["state_emb"].startswith("per step") and rollout.meta["checkpoint_sha256"]
         assert rollout.state_emb.shape == (rollout.length, 32) and rollout.obs_state.shape == (rollout.length, 35)
         assert rollout.sampled_chunks is None and rollout.meta["checkpoint"] == str(checkpoint)
     frozen = rollouts.filter(failure_mode="freeze")

@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import json
+import pickle
+import shutil
 
 import numpy as np
 import pytest
 
 import harness
 from harness.collect import EpisodeSpec, run_episode
-from harness.collect.collector import PolicyRef
+from harness.collect.collector import PolicyRef, plan, to_rollout
+from harness.collect.fingerprint import checkpoint_sha256
+from harness.data import RolloutStore
+from harness.data.summary import embedding_rate
 from plugins.policies.checkpoints import CheckpointInfo
 from plugins.policies.training import train_policy
 from tests.helpers import TINY_ACT, TINY_DIFFUSION
@@ -57,8 +62,8 @@ def test_training_refuses_an_existing_folder_and_unknown_fields(act_checkpoint, 
     assert not (tmp_path / "x").exists()
 
 
-def test_act_records_per_call_embeddings_spread_over_steps(act_checkpoint):
-    result = _episode(PolicyRef("lerobot-act", str(act_checkpoint)))
+def test_chunked_act_holds_the_call_embeddings_over_its_steps(act_checkpoint):
+    result = _episode(PolicyRef("lerobot-act", str(act_checkpoint), (("temporal_ensemble_coeff", None),)))
     h, T = result.exec_horizon, result.length
     assert h == 5 and T > h
     records = result.records
@@ -70,6 +75,37 @@ def test_act_records_per_call_embeddings_spread_over_steps(act_checkpoint):
     assert np.array_equal(records["state_emb"][:h], np.repeat(calls[:1], h, axis=0))  # held over a call
     assert not np.allclose(calls[0], calls[1])  # a new observation at the next call
     assert not np.allclose(records["action_emb"][0], records["action_emb"][1])  # one feature per chunk position
+    assert result.embedding_rate["state_emb"] == "per call (held over exec_horizon=5 steps)"
+
+
+def test_act_ensembles_a_call_per_step_with_per_step_embeddings(act_checkpoint):
+    result = run_episode(EpisodeSpec(ENV, 1, policy=PolicyRef("lerobot-act", str(act_checkpoint),
+                                                              (("record_chunk", True),)), max_steps=30))
+    assert not result.errored, result.error
+    records, T = result.records, result.length
+    assert result.exec_horizon == 1 and T == 30
+    assert result.embedding_rate["action_emb"].startswith("per step: decoder feature at position 0")
+    moved = _observation_changed(result)
+    assert moved.sum() > T // 2
+    for name in ("state_emb", "action_emb"):
+        assert all(np.any(records[name][t] != records[name][t - 1]) for t in np.flatnonzero(moved)), name
+    chunks = records["sampled_chunks"][:, 0]  # (T, H, A): each step's own predicted chunk
+    assert chunks.shape == (T, 10, 4)
+    assert np.array_equal(records["latent"], records["action_emb"])
+    for t in (0, 1, 2, 12, 29):  # 12 and 29 average the full window of H = 10 overlapping predictions
+        calls = np.arange(max(0, t - 9), t + 1)  # oldest first: weight exp(-0.01 i), i = 0 the oldest
+        weights = np.exp(-0.01 * np.arange(len(calls)))
+        expected = (weights[:, None] * chunks[calls, t - calls]).sum(axis=0) / weights.sum()
+        assert np.allclose(result.actions[t], expected, atol=1e-5), t
+    assert not np.allclose(result.actions[2], chunks[2, 0])  # an ensemble, not the latest chunk's first action
+
+
+def test_act_ensembling_refuses_a_chunked_exec_horizon(act_checkpoint):
+    with pytest.raises(ValueError, match="exec_horizon=5 needs chunked execution"):
+        harness.make_policy("lerobot-act", checkpoint=act_checkpoint, exec_horizon=5)
+    chunked = harness.make_policy("lerobot-act", checkpoint=act_checkpoint, exec_horizon=3,
+                                  temporal_ensemble_coeff=None)
+    assert chunked.exec_horizon == 3
 
 
 def test_act_is_deterministic_and_checks_the_env(act_checkpoint):
@@ -99,6 +135,47 @@ def test_diffusion_samples_chunks_per_call(diffusion_checkpoint):
     assert np.array_equal(result.actions, again.actions)  # noise seeded by the episode seed
     other = _episode(PolicyRef("lerobot-diffusion", str(diffusion_checkpoint), (("samples", 4),)), seed=2)
     assert not np.array_equal(result.records["sampled_chunks"][0], other.records["sampled_chunks"][0])
+
+
+def test_diffusion_encodes_the_observation_history_at_every_step(diffusion_checkpoint):
+    result = run_episode(EpisodeSpec(ENV, 1, policy=PolicyRef("lerobot-diffusion", str(diffusion_checkpoint),
+                                                              (("samples", 2),)), max_steps=20))
+    assert not result.errored, result.error
+    state, h = result.records["state_emb"], result.exec_horizon
+    assert h == 4 and result.embedding_rate["state_emb"] == "per step: global_cond of the step's observation history"
+    moved = _observation_changed(result)
+    assert moved.sum() > result.length // 2
+    assert all(np.any(state[t] != state[t - 1]) for t in np.flatnonzero(moved))
+    frame = state.shape[1] // 2  # global_cond = (previous frame, current frame), each normalised state + env_state
+    assert np.array_equal(state[1:, :frame], state[:-1, frame:])  # the previous step's current frame
+    assert np.array_equal(state[0, :frame], state[0, frame:])  # the first observation stands in for the past
+    action = result.records["action_emb"]
+    assert not np.array_equal(action[0], action[1])  # the executed position of the call's last denoising pass
+
+
+def test_collected_meta_records_embedding_rate_and_checkpoint_hash(act_checkpoint, diffusion_checkpoint, tmp_path):
+    store = RolloutStore(tmp_path / "store", create=True)
+    for policy in (PolicyRef("lerobot-act", str(act_checkpoint)), PolicyRef("scripted")):
+        job = plan(ENV, policy, episodes=1, max_steps=8)[0]
+        result = pickle.loads(pickle.dumps(run_episode(job.spec)))  # as it comes back from a worker process
+        store.append(to_rollout(job, policy, result))
+    act, scripted = (store.read().filter(policy=name)[0] for name in ("lerobot-act:act", "scripted"))
+    assert act.meta["embedding_rate"] == {
+        "state_emb": "per step: encoder output of the step's own call",
+        "action_emb": "per step: decoder feature at position 0 of the step's own call (temporal ensembling, m=0.01)"}
+    assert embedding_rate(scripted.meta) == "per step" and embedding_rate({}) == "unrecorded"
+    assert scripted.meta["checkpoint_sha256"] is None
+    digest = act.meta["checkpoint_sha256"]
+    assert len(digest) == 64 and digest == checkpoint_sha256(str(act_checkpoint))
+    copy = shutil.copytree(act_checkpoint, tmp_path / "act-copy")
+    assert checkpoint_sha256(str(copy)) == digest  # the content, not the path
+    assert checkpoint_sha256(str(diffusion_checkpoint)) != digest
+
+
+def _observation_changed(result) -> np.ndarray:
+    """Per step, whether the observation differs from the previous step's (False at step 0)."""
+    obs = np.concatenate([result.observations["state"], result.observations["env_state"]], axis=1)
+    return np.concatenate([[False], np.any(obs[1:] != obs[:-1], axis=1)])
 
 
 def test_scripted_without_noise_is_the_expert_and_noise_is_seeded():

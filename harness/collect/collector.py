@@ -19,8 +19,11 @@ stored: they are reported in the summary and retried by the next run.
 = ``state`` then ``env_state`` as observed, and the policy's per-step records
 (``state_emb``, ``action_emb``, ``latent``, ``sampled_chunks``) with its
 ``exec_horizon``; see :mod:`plugins.policies.lerobot_policy` for how per-call
-records map to steps. ``meta`` keeps the policy id, checkpoint, options and the
-applied injections.
+records map to steps. ``meta`` keeps the policy id, checkpoint, the
+checkpoint's content hash (``checkpoint_sha256``, see
+:mod:`harness.collect.fingerprint`), options, the policy's
+``embedding_rate`` (how often each embedding was computed; None for a
+policy that does not say) and the applied injections.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import numpy as np
 
 import harness
 from harness.collect.episode import EpisodeResult, EpisodeSpec, Policy
+from harness.collect.fingerprint import checkpoint_sha256
 from harness.collect.pool import EpisodePool, ErrorSummary, summarize_errors
 from harness.data import Rollout, RolloutStore, RolloutValidationError
 
@@ -260,9 +264,10 @@ def to_rollout(job: CollectJob, policy: PolicyRef, result: EpisodeResult) -> Rol
                                      "last_record() method, see harness.contracts.PolicyPlugin)",
                                      episode_id=job.episode_id, field=missing[0])
     simulator, _, task = job.spec.env_id.partition(":")
-    meta = {"policy_id": policy.policy_id, "checkpoint": policy.checkpoint, "options": dict(policy.options),
-            "inject": job.inject, "injections": result.injections, "terminated": result.terminated,
-            "env_options": dict(job.spec.env_options),
+    meta = {"policy_id": policy.policy_id, "checkpoint": policy.checkpoint,
+            "checkpoint_sha256": checkpoint_sha256(policy.checkpoint), "options": dict(policy.options),
+            "embedding_rate": result.embedding_rate, "inject": job.inject, "injections": result.injections,
+            "terminated": result.terminated, "env_options": dict(job.spec.env_options),
             "duration_s": round(result.duration_s, 3)}
     return Rollout(
         episode_id=job.episode_id, policy=policy.name, env=job.spec.env_id, task=task or simulator,

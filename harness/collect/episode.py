@@ -85,8 +85,9 @@ class EpisodeResult:
     injection labels. ``records`` holds what a policy with ``last_record()``
     (a :class:`~harness.contracts.PolicyPlugin`) reported at each step, stacked
     per field (``state_emb``, ``action_emb``, ``latent``, ``sampled_chunks``;
-    fields it left ``None`` are absent), with its ``exec_horizon``; both are
-    empty for a plain :class:`Policy`. An errored episode (``errored``, with ``error_kind`` and
+    fields it left ``None`` are absent), with its ``exec_horizon`` and
+    ``embedding_rate`` (how often each embedding was computed); all are
+    empty (None) for a plain :class:`Policy`. An errored episode (``errored``, with ``error_kind`` and
     ``error``) is neither a success nor a failure.
     """
 
@@ -101,6 +102,7 @@ class EpisodeResult:
     injections: list[dict[str, Any]] = field(default_factory=list)
     records: dict[str, np.ndarray] = field(default_factory=dict)
     exec_horizon: int | None = None
+    embedding_rate: dict[str, str] | None = None
     terminated: bool = False
     truncated: bool = False
     duration_s: float = 0.0
@@ -164,6 +166,7 @@ def _run(spec: EpisodeSpec, env: gymnasium.Env, start: float) -> EpisodeResult:
         injections=list(info.get("injections", [])),
         records={name: np.stack(values) for name, values in records.items()},
         exec_horizon=getattr(policy, "exec_horizon", None) if last_record is not None else None,
+        embedding_rate=_embedding_rate(policy) if last_record is not None else None,
         terminated=bool(terminated), truncated=bool(truncated), duration_s=time.perf_counter() - start)
 
 
@@ -172,3 +175,9 @@ def _add_record(records: dict[str, list[np.ndarray]], record: Any) -> None:
         value = getattr(record, name)
         if value is not None:
             records.setdefault(name, []).append(np.asarray(value))
+
+
+def _embedding_rate(policy: Policy) -> dict[str, str] | None:
+    """The policy's :attr:`~harness.contracts.PolicyPlugin.embedding_rate` as a plain dict, None if it has none."""
+    rate = getattr(policy, "embedding_rate", None)
+    return None if rate is None else dict(rate)

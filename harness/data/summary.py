@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from harness.data.rolloutset import RolloutSet
 
@@ -20,6 +22,7 @@ class SourceSummary:
     mean_length: float
     shapes: dict[str, tuple[int, ...]]
     failure_modes: dict[str, int]
+    embedding_rates: tuple[str, ...] = ()
 
     @property
     def success_rate(self) -> float:
@@ -32,6 +35,8 @@ def summarize(rollouts: RolloutSet) -> list[SourceSummary]:
     ``shapes`` lists each step field's per-step shape; a field whose shape
     differs between episodes of the source is shown with the first shape
     seen and flagged by :meth:`RolloutSet.shape` when a consumer requires it.
+    ``embedding_rates`` are the distinct :func:`embedding_rate` texts of its
+    episodes, in order of first appearance.
     """
     groups = defaultdict(list)
     for info in rollouts.infos:
@@ -48,5 +53,21 @@ def summarize(rollouts: RolloutSet) -> list[SourceSummary]:
             successes=sum(info.success for info in infos),
             mean_length=sum(info.length for info in infos) / len(infos),
             shapes=shapes, failure_modes=dict(sorted(modes.items())),
+            embedding_rates=tuple(dict.fromkeys(embedding_rate(info.meta) for info in infos)),
         ))
     return summaries
+
+
+def embedding_rate(meta: Mapping[str, Any] | None) -> str:
+    """How often an episode's embeddings were computed, from its meta's ``embedding_rate``, in one line.
+
+    ``"per step"`` when both fields say so, ``"state_emb: …; action_emb: …"``
+    when they differ, ``"unrecorded"`` for episodes collected before the
+    collector recorded it (or built in code).
+    """
+    rates = (meta or {}).get("embedding_rate")
+    if not rates:
+        return "unrecorded"
+    if len(set(rates.values())) == 1:
+        return next(iter(rates.values()))
+    return "; ".join(f"{name}: {text}" for name, text in rates.items())

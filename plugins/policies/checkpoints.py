@@ -10,7 +10,8 @@ A checkpoint folder holds what LeRobot itself saves, plus one sidecar::
     CKPT/demos/                          the LeRobotDataset v3.0 of expert demonstrations it was trained on
 
 Default sizes (from measurements on the 2-core machine): ACT dim_model 256,
-dim_feedforward 1024, chunk 20, 10 steps executed per call; Diffusion
+dim_feedforward 1024, chunk 20, 10 steps executed per call in chunked execution
+(the adapter ensembles temporally by default); Diffusion
 down_dims (64, 128, 256), horizon 16, 2 observation steps, 8 steps executed
 per call, DDIM with 10 inference steps. Any config field can be overridden.
 """

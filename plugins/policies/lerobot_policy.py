@@ -1,41 +1,58 @@
 """LeRobot ACT and Diffusion Policy as failbench policies, with their embeddings caught by forward hooks.
 
-**Calls and steps.** A policy *call* predicts a chunk of actions from one
-observation; the first ``exec_horizon`` actions are executed, one per env
-step, and the next call happens at the step after. Calls are therefore at
-steps 0, h, 2h, … (h = ``exec_horizon``), the convention
-:mod:`harness.info.chunks` reads. Each call records one state embedding, one
-hidden feature per chunk position and, for Diffusion, N sampled chunks. Per
-env step t, inside call c at position k = t − start(c):
+**Calls and steps.** A policy *call* predicts a chunk of actions from the
+latest observation(s). In chunked execution the first ``exec_horizon``
+actions are executed, one per env step, and the next call happens at the
+step after; ACT by default instead calls at every step and executes the
+temporal ensemble of the overlapping chunks (``exec_horizon`` 1). Calls are
+therefore at steps 0, h, 2h, … (h = ``exec_horizon``), the convention
+:mod:`harness.info.chunks` reads. Each call records one hidden feature per
+chunk position and, for Diffusion, N sampled chunks. Per env step t, inside
+call c at position k = t − start(c):
 
-* ``state_emb[t]`` = the call's state embedding (held over the call: the
-  policy saw no newer observation);
+* ``state_emb[t]`` is computed from step t's own observation (history):
+  ACT with ensembling records the encoder output of step t's call, Diffusion
+  runs its observation encoder at every step, between calls too. Only
+  chunked ACT holds the call's state embedding over the call (it computes
+  none between calls);
 * ``action_emb[t]`` = the hidden feature at chunk position k, the one that
-  produced the action executed at step t; ``latent[t]`` = ``action_emb[t]``
-  (SAFE's input);
+  produced the action executed at step t (k = 0 with ensembling: the feature
+  of the action step t's own call predicts for step t); ``latent[t]`` =
+  ``action_emb[t]`` (SAFE's input);
 * ``sampled_chunks[t]`` = the call's N chunks (N, H, A), held over the call;
   sample 0 is the executed one: ``actions[start(c) + k] == sampled_chunks[t][0, k]``.
+  With ensembling the executed action is the ensemble instead:
+  ``actions[t] = Σᵢ wᵢ chunk_sᵢ[t − sᵢ] / Σᵢ wᵢ`` over the calls sᵢ = max(0, t − H + 1), …, t,
+  wᵢ = exp(−m·i), i = 0 the oldest (m = ``temporal_ensemble_coeff``; LeRobot's ``ACTTemporalEnsembler``).
+
+Each adapter's :attr:`~harness.contracts.PolicyPlugin.embedding_rate` says
+which of these applies, and every collected episode records it in its meta.
 
 **ACT** (``lerobot-act``, hooks under ``policy.model``): state embedding = the
 transformer encoder's output (tokens, 1, D) averaged over its tokens (latent,
 robot state, env state or image tokens), D = ``dim_model``; action embedding
 = the decoder output that feeds ``action_head`` (forward pre-hook), (chunk, D).
+``temporal_ensemble_coeff`` (default 0.01, the ACT paper's evaluation
+setting) turns ensembling on; ``temporal_ensemble_coeff=None`` gives chunked
+execution with ``exec_horizon`` (default the checkpoint's ``n_action_steps``).
 ACT is deterministic (zero latent at inference) and records no sampled
 chunks, so sample-based detectors (STAC, FIPER) do not apply to it; with
 ``record_chunk=True`` it records its one predicted chunk (N = 1) for STAC-single.
 
-**Diffusion** (``lerobot-diffusion``, hooks under ``policy.diffusion``): each
-call denoises N chunks (``samples``, default 16) for the same observation
-history, the observation repeated N times along the batch, with noise from a
-generator seeded by the episode seed. State embedding = the conditioning
-vector ``global_cond`` passed to ``unet`` (forward pre-hook, state-only), or
-the ``rgb_encoder`` output of the current frame with images; action embedding
-= the output of ``unet.final_conv.0`` at the final denoising step for sample 0
-(the velocity field at the last integration step), (horizon, down_dims[0]),
-taken from the current step on. Chunks span the whole remaining horizon,
+**Diffusion** (``lerobot-diffusion``, hooks under ``policy.diffusion``): at
+every step the observation history is encoded into the conditioning vector
+``global_cond`` (``diffusion._prepare_global_conditioning``); the state
+embedding is that vector (state-only), or the ``rgb_encoder`` output of the
+current frame with images. Each call then denoises N chunks (``samples``,
+default 16) conditioned on the same vector, with noise from a generator
+seeded by the episode seed; action embedding = the output of
+``unet.final_conv.0`` at the final denoising step for sample 0 (the velocity
+field at the last integration step), (horizon, down_dims[0]), taken from the
+current step on. Chunks span the whole remaining horizon,
 H = horizon − n_obs_steps + 1, so consecutive calls overlap by H − h steps.
 
-Checkpoints are loaded once per process (:func:`plugins.policies.checkpoints.load_checkpoint`);
+Observations are normalised once, as they arrive. Checkpoints are loaded
+once per process (:func:`plugins.policies.checkpoints.load_checkpoint`);
 torch runs with ``threads`` threads (1 by default: workers run side by side).
 """
 
@@ -55,6 +72,9 @@ from harness.contracts import PolicyPlugin, StepRecord
 from plugins.policies.checkpoints import LoadedCheckpoint, load_checkpoint
 from plugins.policies.features import ACTION, IMAGE, OBS_KEY, observation_features, policy_inputs
 
+#: The ACT paper's temporal-ensembling coefficient m (weights exp(−m·i), i = 0 the oldest prediction).
+ACT_TEMPORAL_ENSEMBLE_COEFF = 0.01
+
 
 @dataclass(frozen=True)
 class CallRecord:
@@ -69,9 +89,10 @@ class CallRecord:
 class LeRobotPolicy(PolicyPlugin):
     """Shared part of the LeRobot adapters: loading, input checks, the per-call / per-step bookkeeping.
 
-    The last ``n_obs_steps`` observations are kept as they come (the first
-    one repeated at the start of an episode) and normalised only when a call
-    is due, so steps between calls cost next to nothing.
+    Each observation is normalised as it arrives and the last
+    ``n_obs_steps`` of them are kept (the first one repeated at the start of
+    an episode, as LeRobot does), so a step between calls only normalises
+    one observation and, if the adapter encodes every step, encodes the history.
     """
 
     policy_id = ""
@@ -121,24 +142,27 @@ class LeRobotPolicy(PolicyPlugin):
         import torch
 
         self._generator = torch.Generator().manual_seed(int(seed))
-        self._history: deque[dict[str, np.ndarray]] = deque(maxlen=int(self.config.n_obs_steps))
+        self._history: deque[dict[str, Any]] = deque(maxlen=int(self.config.n_obs_steps))
         self._call, self._position, self._record = None, 0, None
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        inputs = policy_inputs(obs, self.obs_mode)
-        while len(self._history) < self._history.maxlen - 1:
-            self._history.append(inputs)  # the first observation stands in for the missing past, as LeRobot does
-        self._history.append(inputs)
-        if self._call is None or self._position >= self.exec_horizon:
-            import torch
+        import torch
 
-            with torch.inference_mode():
-                frames = [self.loaded.preprocess({key: torch.from_numpy(value) for key, value in frame.items()})
-                          for frame in self._history]
+        with torch.inference_mode():
+            frame = self.loaded.preprocess({key: torch.from_numpy(value)
+                                            for key, value in policy_inputs(obs, self.obs_mode).items()})
+            while len(self._history) < self._history.maxlen - 1:
+                self._history.append(frame)  # the first observation stands in for the missing past
+            self._history.append(frame)
+            frames = list(self._history)
+            if self._call is None or self._position >= self.exec_horizon:
                 self._call, self._position = self._predict(frames), 0
+                state_emb = self._call.state_emb
+            else:
+                state_emb = self._state_emb_between_calls(frames, self._call)
         call, k = self._call, self._position
         self._position += 1
-        self._record = StepRecord(call.actions[k], call.state_emb, call.hidden[k], latent=call.hidden[k],
+        self._record = StepRecord(call.actions[k], state_emb, call.hidden[k], latent=call.hidden[k],
                                   sampled_chunks=call.sampled_chunks)
         return call.actions[k]
 
@@ -151,34 +175,75 @@ class LeRobotPolicy(PolicyPlugin):
     def _predict(self, frames: list[dict[str, Any]]) -> CallRecord:
         """One policy call from the last ``n_obs_steps`` normalised observations (oldest first, batch of 1)."""
 
+    def _state_emb_between_calls(self, frames: list[dict[str, Any]], call: CallRecord) -> np.ndarray:
+        """The state embedding of a step between calls; by default the call's, held (the model ran no encoder)."""
+        return call.state_emb
+
     def _unnormalize(self, actions: Any) -> np.ndarray:
         return np.asarray(self.loaded.postprocess(actions), np.float32)
 
 
 class ACTPolicyAdapter(LeRobotPolicy):
-    """``lerobot-act``: a trained ACT checkpoint; see the module docstring for what is recorded."""
+    """``lerobot-act``: a trained ACT checkpoint, temporally ensembled by default; see the module docstring.
+
+    ``temporal_ensemble_coeff=None`` executes chunks instead, ``exec_horizon``
+    steps of each (the checkpoint's ``n_action_steps`` by default); with
+    ensembling the model is called at every step and ``exec_horizon`` is 1.
+    """
 
     policy_id = "lerobot-act"
 
     def __init__(self, checkpoint: str | Path, *, env: Any = None, exec_horizon: int | None = None,
-                 threads: int = 1, record_chunk: bool = False) -> None:
+                 threads: int = 1, record_chunk: bool = False,
+                 temporal_ensemble_coeff: float | None = ACT_TEMPORAL_ENSEMBLE_COEFF) -> None:
+        if temporal_ensemble_coeff is not None and exec_horizon not in (None, 1):
+            raise ValueError(f"exec_horizon={exec_horizon} needs chunked execution (temporal_ensemble_coeff=None): "
+                             "temporal ensembling calls the model at every step")
         self.record_chunk = record_chunk
-        super().__init__(checkpoint, env=env, exec_horizon=exec_horizon, threads=threads)
+        self.temporal_ensemble_coeff = None if temporal_ensemble_coeff is None else float(temporal_ensemble_coeff)
+        super().__init__(checkpoint, env=env, exec_horizon=1 if self.ensembling else exec_horizon, threads=threads)
 
     @property
     def chunk_length(self) -> int:
         return int(self.config.chunk_size)
 
+    @property
+    def ensembling(self) -> bool:
+        """Whether actions are temporally ensembled (a call every step) rather than executed chunk by chunk."""
+        return self.temporal_ensemble_coeff is not None
+
+    @property
+    def embedding_rate(self) -> dict[str, str]:
+        if self.ensembling:
+            return {"state_emb": "per step: encoder output of the step's own call",
+                    "action_emb": f"per step: decoder feature at position 0 of the step's own call "
+                                  f"(temporal ensembling, m={self.temporal_ensemble_coeff:g})"}
+        h = self.exec_horizon
+        return {"state_emb": f"per call (held over exec_horizon={h} steps)",
+                "action_emb": f"per call (every {h} steps): decoder feature at the executed position"}
+
+    def reset(self, seed: int) -> None:
+        from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
+
+        super().reset(seed)
+        self._ensembler = (ACTTemporalEnsembler(self.temporal_ensemble_coeff, self.chunk_length)
+                           if self.ensembling else None)
+
     def _predict(self, frames: list[dict[str, Any]]) -> CallRecord:
+        import torch
+
         model = self.loaded.model
         caught: dict[str, Any] = {}
         with _hooks((model.model.encoder, "output", lambda out: caught.setdefault("encoder", out)),
                     (model.model.action_head, "input", lambda args: caught.setdefault("decoder", args[0]))):
-            chunk = model.predict_action_chunk(frames[-1])
-        actions = self._unnormalize(chunk)[0]
+            chunk = self._unnormalize(model.predict_action_chunk(frames[-1]))[0]
         h = self.exec_horizon
-        return CallRecord(actions[:h], _numpy(caught["encoder"][:, 0].mean(0)), _numpy(caught["decoder"][0, :h]),
-                          actions[None] if self.record_chunk else None)
+        if self._ensembler is None:
+            executed = chunk[:h]
+        else:  # averaged in action units: the same as LeRobot's average of normalised actions (affine unnormaliser)
+            executed = _numpy(self._ensembler.update(torch.from_numpy(chunk[None])))
+        return CallRecord(executed, _numpy(caught["encoder"][:, 0].mean(0)), _numpy(caught["decoder"][0, :h]),
+                          chunk[None] if self.record_chunk else None)
 
 
 class DiffusionPolicyAdapter(LeRobotPolicy):
@@ -197,49 +262,55 @@ class DiffusionPolicyAdapter(LeRobotPolicy):
     def chunk_length(self) -> int:
         return int(self.config.horizon - self.config.n_obs_steps + 1)
 
+    @property
+    def embedding_rate(self) -> dict[str, str]:
+        state = ("rgb_encoder output of the step's frame" if self.obs_mode == "rgb"
+                 else "global_cond of the step's observation history")
+        return {"state_emb": f"per step: {state}",
+                "action_emb": f"per call (every {self.exec_horizon} steps): last denoising pass, sample 0, "
+                              f"at the executed position"}
+
     def _predict(self, frames: list[dict[str, Any]]) -> CallRecord:
         import torch
 
         model, config, n = self.loaded.model, self.config, self.samples
+        global_cond, state = self._encode(frames)
+        noise = torch.randn((n, config.horizon, config.output_features[ACTION].shape[0]), generator=self._generator)
+        caught: dict[str, Any] = {}
+        with _hooks((model.diffusion.unet.final_conv[0], "output", lambda out: caught.update(last=out))):
+            chunks = model.diffusion.conditional_sample(n, global_cond=global_cond.expand(n, -1),
+                                                        generator=self._generator, noise=noise)
+        start, h = config.n_obs_steps - 1, self.exec_horizon
+        sampled = self._unnormalize(chunks[:, start:start + self.chunk_length])
+        hidden = caught["last"][0].transpose(0, 1)[start:start + h]  # the last denoising step's
+        return CallRecord(sampled[0, :h], state, _numpy(hidden), sampled)
+
+    def _state_emb_between_calls(self, frames: list[dict[str, Any]], call: CallRecord) -> np.ndarray:
+        return self._encode(frames)[1]
+
+    def _encode(self, frames: list[dict[str, Any]]) -> tuple[Any, np.ndarray]:
+        """The conditioning vector ``global_cond`` (1, D) of the observation history, and the state embedding."""
+        import torch
+
         if IMAGE in frames[0]:
             frames = [{**frame, "observation.images": frame[IMAGE].unsqueeze(1)} for frame in frames]  # 1 camera
         keys = [key for key in frames[0] if key.startswith("observation.") and key != IMAGE]
-        batch = {key: torch.stack([frame[key] for frame in frames], dim=1).repeat_interleave(n, dim=0) for key in keys}
-        noise = torch.randn((n, config.horizon, config.output_features[ACTION].shape[0]), generator=self._generator)
-        caught: dict[str, Any] = {}
-        unet = model.diffusion.unet
-        if self.obs_mode == "rgb":
-            state_hook = (model.diffusion.rgb_encoder, "output", lambda out: caught.setdefault("state", out))
-        else:
-            state_hook = (unet, "kwargs", lambda kwargs: caught.setdefault("state", kwargs["global_cond"]))
-        last_hook = (unet.final_conv[0], "output", lambda out: caught.update(last=out))  # keeps the last step's
-        with _hooks(state_hook, last_hook), _widened_action_steps(config, self.chunk_length):
-            chunks = model.diffusion.generate_actions(batch, noise=noise)
-        sampled = self._unnormalize(chunks)
-        start, h = config.n_obs_steps - 1, self.exec_horizon
-        state = caught["state"]
-        state = state.reshape(n, config.n_obs_steps, -1)[0, -1] if self.obs_mode == "rgb" else state[0]
-        hidden = caught["last"][0].transpose(0, 1)[start:start + h]
-        return CallRecord(sampled[0, :h], _numpy(state), _numpy(hidden), sampled)
-
-
-@contextmanager
-def _widened_action_steps(config: Any, steps: int) -> Iterator[None]:
-    """``generate_actions`` returns ``config.n_action_steps`` actions; widen it to the whole remaining horizon."""
-    trained = config.n_action_steps
-    config.n_action_steps = steps
-    try:
-        yield
-    finally:
-        config.n_action_steps = trained
+        batch = {key: torch.stack([frame[key] for frame in frames], dim=1) for key in keys}
+        diffusion, caught = self.loaded.model.diffusion, {}
+        hooks = [(diffusion.rgb_encoder, "output", lambda out: caught.setdefault("rgb", out))
+                 ] if self.obs_mode == "rgb" else []
+        with _hooks(*hooks):
+            global_cond = diffusion._prepare_global_conditioning(batch)  # what generate_actions conditions on
+        state = caught["rgb"][-1] if self.obs_mode == "rgb" else global_cond[0]  # rgb: (n_obs_steps, F), current last
+        return global_cond, _numpy(state)
 
 
 @contextmanager
 def _hooks(*hooks: tuple[Any, str, Callable[[Any], Any]]) -> Iterator[None]:
-    """Forward hooks for the duration of one call: ``(module, "output" | "input" | "kwargs", catch)``.
+    """Forward hooks for the duration of one call: ``(module, "output" | "input", catch)``.
 
-    ``catch`` receives the module's output, its positional inputs or its
-    keyword inputs; what it returns is ignored, so a hook never alters the model.
+    ``catch`` receives the module's output or its positional inputs; what it
+    returns is ignored, so a hook never alters the model.
     """
     handles = []
     for module, what, catch in hooks:
@@ -247,14 +318,10 @@ def _hooks(*hooks: tuple[Any, str, Callable[[Any], Any]]) -> Iterator[None]:
             def hook(_module: Any, _args: Any, out: Any, catch: Callable[[Any], Any] = catch) -> None:
                 catch(out)
             handles.append(module.register_forward_hook(hook))
-        elif what == "input":
+        else:
             def pre_hook(_module: Any, args: Any, catch: Callable[[Any], Any] = catch) -> None:
                 catch(args)
             handles.append(module.register_forward_pre_hook(pre_hook))
-        else:
-            def kwargs_hook(_module: Any, _args: Any, kwargs: Any, catch: Callable[[Any], Any] = catch) -> None:
-                catch(kwargs)
-            handles.append(module.register_forward_pre_hook(kwargs_hook, with_kwargs=True))
     try:
         yield
     finally:

@@ -13,7 +13,8 @@ comparable: joint positions and velocities divided by π, positions (names
 ending in ``_pos``) relative to the workspace centre (0.615, 0, 0) divided by
 0.2 m, other lengths divided by 0.05 m, quaternions unchanged;
 ``action_emb`` = ``latent`` = the executed (noisy, clipped) action. One call
-per step (``exec_horizon`` 1), no sampled chunks.
+per step (``exec_horizon`` 1), so both embeddings are per step (the
+contract's default ``embedding_rate``), no sampled chunks.
 """
 
 from __future__ import annotations

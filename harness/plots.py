@@ -6,6 +6,7 @@ Uses matplotlib's Agg backend, so it works headless; every function writes a PNG
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -42,9 +43,10 @@ def plot_metric_correlation(matrix: np.ndarray, metrics: Sequence[str], path: st
 
 def plot_signal_traces(signals: Sequence[np.ndarray], labels: np.ndarray, metrics: Sequence[str],
                        path: str | os.PathLike[str], grid: int = 50) -> Path:
-    """Mean ± std of each z-scored metric over normalised time, successes against failures.
+    """Mean ± std of each scaled metric over normalised time, successes against failures.
 
-    ``signals`` holds one (T, m) array per rollout; ``labels`` are failure labels (1 = failed).
+    ``signals`` holds one (T, m) array per rollout; ``labels`` are failure labels (1 = failed). Unscored
+    (NaN) steps are left out, so the curves begin where the metrics are defined.
     """
     plt = pyplot()
     progress = np.linspace(0, 1, grid)
@@ -56,12 +58,14 @@ def plot_signal_traces(signals: Sequence[np.ndarray], labels: np.ndarray, metric
             group = resampled[labels == label, :, q]
             if len(group) == 0:
                 continue
-            mean, std = group.mean(axis=0), group.std(axis=0)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # grid points no rollout scores stay NaN
+                mean, std = np.nanmean(group, axis=0), np.nanstd(group, axis=0)
             axis.plot(progress, mean, color=colour, label=f"{name} (n={len(group)})")
             axis.fill_between(progress, mean - std, mean + std, color=colour, alpha=0.15)
         axis.set_title(metric, fontsize=10)
         axis.set_xlabel("normalised time")
-    axes[0][0].set_ylabel("z-score")
+    axes[0][0].set_ylabel("scaled value")
     axes[0][0].legend(fontsize=8)
     figure.tight_layout()
     return save_figure(figure, path)

@@ -59,6 +59,9 @@ class PluginSpec:
             ``sapien``); checked without importing them.
         summary: one line for ``failbench list``.
         defaults: keyword arguments passed to the factory unless overridden.
+        floor: for a detector, the id of its sanity floor: a simpler detector on the same information
+            that it must do at least as well as (``tri-info``'s is ``tri-info-summary``). The report
+            compares the two on every protocol where both ran and flags where the floor is higher.
     """
 
     id: str
@@ -67,6 +70,7 @@ class PluginSpec:
     dependencies: tuple[str, ...] = ()
     summary: str = ""
     defaults: dict[str, Any] = field(default_factory=dict)
+    floor: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id or self.id != self.id.strip():

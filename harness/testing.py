@@ -8,6 +8,11 @@ Plugin authors call it in their own tests::
         check_detector(MyDetector)          # a class, an instance or a registered id
 
 Each check raises ``AssertionError`` with a message naming the check.
+
+The "no opinion" rule: a score may be NaN at steps the detector cannot score
+yet (see :mod:`harness.contracts`); the checks compare NaN positions as well
+as values, reject ±Inf, and require a scored step on every test episode at
+least as long as the shortest training episode.
 """
 
 from __future__ import annotations
@@ -121,9 +126,18 @@ def check_fit_returns_self_and_keeps_params(prototype: Detector, train: RolloutS
 
 
 def check_score_shapes_and_finite(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
-    """``score`` returns one finite float array of length T per rollout."""
+    """``score`` returns one float array of length T per rollout: finite, or NaN where it has no opinion yet.
+
+    NaN everywhere is no detector: every test episode at least as long as the shortest training episode
+    must have a scored step.
+    """
     scores = prototype.clone().fit(train, seed=seed).score(test)
     _check_score_list(scores, test, "scores")
+    shortest = int(train.lengths().min())
+    for rollout_scores, info in zip(scores, test.infos):
+        if info.length >= shortest and not np.isfinite(rollout_scores).any():
+            raise _fail("scores", f"episode {info.episode_id!r} ({info.length} steps, as long as training episodes)"
+                                  " has no scored step: every score is NaN")
 
 
 def _check_score_list(scores: Any, rollouts: RolloutSet, check: str) -> None:
@@ -135,8 +149,9 @@ def _check_score_list(scores: Any, rollouts: RolloutSet, check: str) -> None:
         if array.shape != (info.length,):
             raise _fail(check, f"episode {info.episode_id!r}: scores have shape {array.shape}, "
                                f"expected ({info.length},)")
-        if not np.issubdtype(array.dtype, np.floating) or not np.isfinite(array).all():
-            raise _fail(check, f"episode {info.episode_id!r}: scores must be finite floats")
+        if not np.issubdtype(array.dtype, np.floating) or np.isinf(array).any():
+            raise _fail(check, f"episode {info.episode_id!r}: scores must be floats, finite or NaN (no opinion "
+                               f"yet); ±Inf is not allowed")
 
 
 def check_deterministic_under_seed(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
@@ -144,7 +159,7 @@ def check_deterministic_under_seed(prototype: Detector, train: RolloutSet, test:
     first = prototype.clone().fit(train, seed=seed).score(test)
     second = prototype.clone().fit(train, seed=seed).score(test)
     for a, b, info in zip(first, second, test.infos):
-        if not np.array_equal(a, b):
+        if not np.array_equal(a, b, equal_nan=True):
             raise _fail("determinism", f"episode {info.episode_id!r}: scores differ between two fits with "
                                        f"seed={seed} (max difference {np.max(np.abs(a - b)):.3g})")
 
@@ -156,9 +171,9 @@ def check_scores_independent_of_batch(prototype: Detector, train: RolloutSet, te
     together = detector.score(test)
     for index, info in enumerate(test.infos):
         alone = detector.score(test[index:index + 1])[0]
-        if not np.allclose(alone, together[index], **_TOLERANCE):
-            raise _fail("batch-independence", f"episode {info.episode_id!r}: scores change when it is scored "
-                                              "alone rather than with other episodes")
+        if not np.allclose(alone, together[index], equal_nan=True, **_TOLERANCE):
+            raise _fail("batch-independence", f"episode {info.episode_id!r}: scores (or their NaN steps) change "
+                                              "when it is scored alone rather than with other episodes")
 
 
 def check_missing_field_errors(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
@@ -193,9 +208,13 @@ def check_monitor_matches_score(prototype: Detector, train: RolloutSet, test: Ro
     for rollout, expected in zip(test, batch):
         monitor.reset()
         streamed = np.array([monitor.update(record) for record in step_records(rollout)])
-        if not np.allclose(streamed, expected, **_TOLERANCE):
+        if not np.array_equal(np.isnan(streamed), np.isnan(expected)):
+            steps = np.flatnonzero(np.isnan(streamed) != np.isnan(expected))[:5]
+            raise _fail("monitor", f"episode {rollout.episode_id!r}: monitor.update() is NaN (no opinion) at other "
+                                   f"steps than score(): {steps}")
+        if not np.allclose(streamed, expected, equal_nan=True, **_TOLERANCE):
             raise _fail("monitor", f"episode {rollout.episode_id!r}: monitor.update() scores differ from score() "
-                                   f"(max difference {np.max(np.abs(streamed - expected)):.3g})")
+                                   f"(max difference {np.nanmax(np.abs(streamed - expected)):.3g})")
 
 
 def _repr_params(params: dict[str, Any]) -> str:

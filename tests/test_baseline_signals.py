@@ -71,7 +71,8 @@ def test_per_step_holds_or_places_call_values():
 
 
 def test_trailing_mean():
-    np.testing.assert_allclose(trailing_mean(np.array([1.0, 2.0, 3.0, 4.0]), 2), [1.0, 1.5, 2.5, 3.5])
+    # NaN until the first full window: no opinion yet
+    np.testing.assert_allclose(trailing_mean(np.array([1.0, 2.0, 3.0, 4.0]), 2), [np.nan, 1.5, 2.5, 3.5])
 
 
 def _window(a, t, w):

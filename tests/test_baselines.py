@@ -138,6 +138,7 @@ def test_monitors_refuse_a_policy_they_were_not_fitted_on():
                                     exec_horizon=4)
     for name in ("stac", "var"):
         detector = make_detector(name, **({} if name == "stac" else {"hidden_size": 8, "epochs": 1})).fit(train)
-        with pytest.raises(ValueError, match="no signals fitted for policy 'b'"):
-            detector.monitor(policy="b")
-        assert detector.monitor(policy="a") is not None
+        with pytest.raises(ValueError, match="no signals fitted for 'b'"):
+            detector.monitor(source="b")
+        assert detector.monitor(source="a") is not None
+        assert detector.monitor(source=train.infos[0].source) is not None

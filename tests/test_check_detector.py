@@ -133,7 +133,42 @@ class HidesParameter(ChunkSpread):
         self._window = window
 
 
+class SpeaksFromStepFive(ChunkSpread):
+    """No opinion (NaN) before step 5, online and offline alike: conforming."""
+
+    def score(self, rollouts):
+        return [np.where(np.arange(len(s)) < 5, np.nan, s) for s in super().score(rollouts)]
+
+    def monitor(self):
+        monitor = super().monitor()
+        update = monitor.update
+        monitor.update = lambda record: (lambda value: np.nan if monitor.count <= 5 else value)(update(record))
+        return monitor
+
+
+class InfiniteWarmUp(ChunkSpread):
+    def score(self, rollouts):
+        return [np.where(np.arange(len(s)) < 5, -np.inf, s) for s in super().score(rollouts)]
+
+
+class NeverSpeaks(ChunkSpread):
+    def score(self, rollouts):
+        return [np.full(len(s), np.nan) for s in super().score(rollouts)]
+
+
+class MonitorSpeaksEarly(SpeaksFromStepFive):
+    def monitor(self):
+        return ChunkSpread.monitor(self)
+
+
+def test_no_opinion_as_nan_passes_every_check():
+    assert len(check_detector(SpeaksFromStepFive)) == 9
+
+
 @pytest.mark.parametrize(("detector", "check"), [
+    (InfiniteWarmUp, "scores"),
+    (NeverSpeaks, "scores"),
+    (MonitorSpeaksEarly, "monitor"),
     (NoFittedCheck, "not-fitted"),
     (WrongLength, "scores"),
     (NotDeterministic, "determinism"),

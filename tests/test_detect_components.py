@@ -63,10 +63,31 @@ def test_stepper_equals_batch_and_state_round_trips():
 def test_gru_input_errors():
     with pytest.raises(NotFittedError):
         SignalGRU().predict_proba([np.zeros(3)])
-    with pytest.raises(ValueError, match="sequence 1: non-finite value at step 2"):
-        SignalGRU(epochs=1).fit([np.zeros(4), np.array([0, 0, np.nan])], [0, 1])
+    with pytest.raises(ValueError, match="sequence 1: infinite value at step 2"):
+        SignalGRU(epochs=1).fit([np.zeros(4), np.array([0, 0, np.inf])], [0, 1])
     with pytest.raises(ValueError, match="one label per sequence"):
         SignalGRU(epochs=1).fit([np.zeros(4)], [0, 1])
+    with pytest.raises(ValueError, match="no sequence has a scored"):
+        SignalGRU(epochs=1).fit([np.full(4, np.nan), np.full(3, np.nan)], [0, 1])
+
+
+def test_gru_nan_steps_are_unscored_and_leave_the_loss_and_the_rest_unchanged():
+    """NaN steps are fed as 0, masked from the loss and scored NaN; a NaN prefix equals a zero prefix elsewhere."""
+    rng = np.random.default_rng(0)
+    sequences = [np.concatenate([np.full(5, np.nan), rng.normal(label, 1.0, 20)]) for label in (0, 1) * 8]
+    labels = [0, 1] * 8
+    gru = SignalGRU(hidden_size=8, epochs=3, validation_fraction=0.0).fit(sequences, labels, seed=0)
+    zeroed = [np.nan_to_num(s) for s in sequences]
+    scores = gru.predict_proba(sequences)
+    assert all(np.isnan(p[:5]).all() and np.isfinite(p[5:]).all() for p in scores)
+    for p, q in zip(scores, gru.predict_proba(zeroed)):
+        np.testing.assert_allclose(p[5:], q[5:], rtol=0, atol=1e-12)
+    # the loss ignores the masked steps: a fit on the zero-filled inputs sees 5 more steps per rollout
+    assert gru.history_["loss"] != SignalGRU(hidden_size=8, epochs=3, validation_fraction=0.0).fit(
+        zeroed, labels, seed=0).history_["loss"]
+    stepper = StackedGRUStepper([gru])
+    streamed = np.array([stepper.step(np.array([x]))[0] for x in sequences[1]])
+    np.testing.assert_allclose(streamed, scores[1], rtol=0, atol=1e-9, equal_nan=True)
 
 
 def test_fusion_subsets_are_exact_without_retraining():

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.detect.conformal import FunctionalCP, conformal_rank, minimum_calibration_size
+from harness.detect.conformal import FunctionalCP, conformal_rank, minimum_band_size, minimum_calibration_size
 from harness.errors import NotFittedError
 
 
 def test_threshold_is_the_finite_sample_order_statistic():
     curves = [np.full(50, float(v)) for v in range(1, 20)]  # n = 19 constant curves 1..19
-    cp = FunctionalCP(alpha=0.1).fit(curves)
+    cp = FunctionalCP(alpha=0.1, method="pointwise").fit(curves)
     assert conformal_rank(19, 0.1) == 18
     np.testing.assert_allclose(cp.threshold_, 18.0)
     assert cp.grid_[0] == 0 and cp.grid_[-1] == 1 and np.all(np.diff(cp.grid_) > 0)
@@ -23,7 +23,7 @@ def test_calibration_successes_never_alarm_on_their_own_steps_when_theta_is_thei
     rng = np.random.default_rng(0)
     base = -np.exp(-np.arange(50) / 3.0)  # identical warm-up, steep then flat
     curves = [base + np.r_[np.zeros(10), rng.normal(0, 0.05, 40)] for _ in range(9)]
-    cp = FunctionalCP(alpha=0.1).fit(curves)  # n = 9: θ is the pointwise maximum
+    cp = FunctionalCP(alpha=0.1, method="pointwise").fit(curves)  # n = 9: θ is the pointwise maximum
     assert conformal_rank(9, 0.1) == 9
     assert [cp.alarm_step(curve) for curve in curves] == [None] * 9
     assert cp.alarm_step(base + 0.01) == 0
@@ -45,10 +45,13 @@ def test_alarm_is_the_first_step_strictly_above():
 
 def test_too_few_successes_states_the_minimum():
     assert minimum_calibration_size(0.05) == 19 and minimum_calibration_size(0.1) == 9
-    with pytest.raises(ValueError, match="needs at least 19 successful calibration rollouts; got 10"):
-        FunctionalCP(alpha=0.05).fit([np.zeros(5)] * 10)
-    with pytest.raises(ValueError, match="method='band'"):
-        FunctionalCP(alpha=0.05, method="band").fit([np.zeros(5)] * 20)
+    assert minimum_band_size(0.05) == 27 and minimum_band_size(0.1) == 13 and minimum_band_size(0.2) == 6
+    with pytest.raises(ValueError, match="needs at least 19 successful calibration rollouts with a scored step; "
+                                         "got 10"):
+        FunctionalCP(alpha=0.05, method="pointwise").fit([np.zeros(5)] * 10)
+    with pytest.raises(ValueError, match="method='band'.*i.e. 27 successes with a scored step; got 26"):
+        FunctionalCP(alpha=0.05).fit([np.zeros(5)] * 26)
+    FunctionalCP(alpha=0.05).fit([np.zeros(5)] * 27)
     with pytest.raises(NotFittedError):
         FunctionalCP().threshold(0.5)
 
@@ -70,7 +73,7 @@ def test_pointwise_threshold_is_exceeded_at_each_time_with_frequency_at_most_alp
     trajectory_alarms = 0
     repetitions = 1000
     for _ in range(repetitions):
-        cp = FunctionalCP(alpha=alpha).fit(_successes(rng, 39))
+        cp = FunctionalCP(alpha=alpha, method="pointwise").fit(_successes(rng, 39))
         [new] = _successes(rng, 1)
         values = np.interp(grid_points, np.linspace(0, 1, len(new)), new)
         exceed += values > cp.threshold(grid_points)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from harness.info import METRICS, SPECS, TRIPLET, WindowedMetrics, entropy_kl, mi_ksg, windowed_metrics
+from harness.info.windows import first_metric_step
 
 
 def trajectory(steps=80, ds=4, da=3, seed=0, frozen=None):
@@ -39,20 +40,35 @@ def test_ids_and_triplet():
 def test_every_metric_equals_the_estimators_on_its_window(t):
     states, actions = trajectory()
     window, k = 30, 5
-    values = windowed_metrics(states, actions, window=window, k=k)
+    grown = windowed_metrics(states, actions, window=window, k=k, warmup="grow")
+    full = windowed_metrics(states, actions, window=window, k=k)
     start = max(0, t - window + 1)
     for column, metric in enumerate(METRICS):
         expected = direct(metric, states[start:t + 1], actions[start:t + 1], k)
-        assert abs(values[t, column] - expected) < 1e-10, (metric, t)
+        assert abs(grown[t, column] - expected) < 1e-10, (metric, t)
+        if t >= window - 1:
+            assert full[t, column] == grown[t, column], (metric, t)
+        else:
+            assert np.isnan(full[t, column]), (metric, t)
 
 
-def test_warm_up_is_nan_until_k_plus_two_samples():
+def test_default_warm_up_scores_from_the_first_full_window():
     states, actions = trajectory(steps=40)
     values = windowed_metrics(states, actions, window=30, k=5)
+    assert np.isnan(values[:29]).all() and np.isfinite(values[29:]).all()
+    assert np.isnan(windowed_metrics(states[:29], actions[:29], window=30, k=5)).all()
+    assert first_metric_step(30, 5) == 29 and first_metric_step(30, 5, "grow") == 6
+    with pytest.raises(ValueError, match="warmup must be one of"):
+        windowed_metrics(states, actions, warmup="partial")
+
+
+def test_grown_warm_up_is_nan_until_k_plus_two_samples():
+    states, actions = trajectory(steps=40)
+    values = windowed_metrics(states, actions, window=30, k=5, warmup="grow")
     assert np.isnan(values[:6]).all() and np.isfinite(values[6:]).all()
-    short = windowed_metrics(states[:12], actions[:12], window=30, k=5)  # shorter than the window
+    short = windowed_metrics(states[:12], actions[:12], window=30, k=5, warmup="grow")  # shorter than the window
     assert short.shape == (12, 8) and np.isnan(short[:6]).all() and np.isfinite(short[6:]).all()
-    assert np.isnan(windowed_metrics(states[:6], actions[:6], window=30, k=5)).all()
+    assert np.isnan(windowed_metrics(states[:6], actions[:6], window=30, k=5, warmup="grow")).all()
 
 
 def test_metric_selection_and_order():
@@ -63,10 +79,11 @@ def test_metric_selection_and_order():
 
 
 @pytest.mark.parametrize("frozen", [None, 40])
-def test_streaming_equals_batch_at_every_step(frozen):
+@pytest.mark.parametrize("warmup", ["full", "grow"])
+def test_streaming_equals_batch_at_every_step(frozen, warmup):
     states, actions = trajectory(steps=90, frozen=frozen)
-    batch = windowed_metrics(states, actions, window=20, k=4)
-    stream = WindowedMetrics(window=20, k=4)
+    batch = windowed_metrics(states, actions, window=20, k=4, warmup=warmup)
+    stream = WindowedMetrics(window=20, k=4, warmup=warmup)
     streamed = np.array([stream.update(s, a) for s, a in zip(states, actions)])
     np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-9)
     assert np.array_equal(np.isnan(streamed), np.isnan(batch))
@@ -78,7 +95,7 @@ def test_streaming_equals_batch_at_every_step(frozen):
 def test_frozen_segment_gives_finite_low_action_entropy():
     states, actions = trajectory(steps=90, frozen=40)
     values = windowed_metrics(states, actions, window=30, k=5, metrics=("h_a", "i_a_a1"))
-    assert np.isfinite(values[6:]).all()
+    assert np.isfinite(values[29:]).all()
     assert values[80, 0] < -50 < values[35, 0]
     assert abs(values[80, 1]) < 0.3
 

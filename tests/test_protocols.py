@@ -135,7 +135,12 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
     assert len(results) == 24
     ok = results[("id-a", "var[window=10]", 0)]
     assert ok["status"] == "ok" and set(ok["metrics"]) == {"0.2", "0.3"} and 0 <= ok["metrics"]["0.2"]["auc"] <= 1
-    assert ok["params"]["window"] == 10 and ok["sizes"] == {"train": 24, "calibration": 8, "test": 8}
+    # the band at α = 0.2 needs 6 calibration successes: two move over from the training set
+    assert ok["params"]["window"] == 10 and ok["sizes"] == {"train": 22, "calibration": 10, "test": 8,
+                                                            "calibration_successes": 6, "test_successes": 4,
+                                                            "moved_to_calibration": 2}
+    assert ok["first_scored_step"] == 9 and set(ok["metrics_pointwise"]) == {"0.2", "0.3"}
+    assert ok["metrics"]["0.2"]["calibration"]["successes"] == 4
     assert results[("a-to-b", "var[window=10]", 0)]["params"]["hidden_size"] == 8  # matrix wins over OOD defaults
     assert set(results[("id-a", "stac", 1)]["native"]) == {"0.2", "0.3"}
     na = results[("a-to-b", "fail-detect", 0)]

@@ -50,13 +50,16 @@ def test_monitor_reproduces_offline_scores_and_alarms(trained, data):
         rollout = test[index]
         monitor = trained.monitor(horizon=rollout.length)
         results = [monitor.step(rollout.state_emb[t], rollout.action_emb[t]) for t in range(rollout.length)]
-        np.testing.assert_allclose([r.score for r in results], offline[index], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose([r.score for r in results], offline[index], rtol=1e-6, atol=1e-6, equal_nan=True)
+        assert np.isnan([r.score for r in results[:29]]).all() and not any(r.alarm for r in results[:29])
         first = next((t for t, r in enumerate(results) if r.alarm), None)
         assert first == trained.cp_.alarm_step(offline[index])
         assert results[-1].alarmed == (first is not None)
         assert set(results[-1].signals) == {"h_a", "i_a_a1", "i_ss1_a"} and 0 <= results[-1].p_fail <= 1
     monitor.reset()
-    assert monitor.step(test[0].state_emb[0], test[0].action_emb[0]).score == pytest.approx(offline[0][0])
+    first = test[0]
+    again = [monitor.step(first.state_emb[t], first.action_emb[t]).score for t in range(30)]
+    assert np.isnan(again[0]) and again[29] == pytest.approx(offline[0][29])
 
 
 def test_save_and_load_give_identical_scores(trained, data, tmp_path):
@@ -91,20 +94,21 @@ def test_vae_projection_monitor_and_persistence(tmp_path):
     rollout = train[3]
     monitor = detector.monitor()
     streamed = [monitor.step(rollout.state_emb[t], rollout.action_emb[t]).score for t in range(rollout.length)]
-    np.testing.assert_allclose(streamed, detector.score(RolloutSet([rollout]))[0], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(streamed, detector.score(RolloutSet([rollout]))[0], rtol=1e-6, atol=1e-6,
+                               equal_nan=True)
     loaded = load_detector(save_detector(detector, tmp_path / "vae"))
     np.testing.assert_array_equal(loaded.score(train[:3])[2], detector.score(train[:3])[2])
 
 
-def test_unseen_policy_is_refused_or_fitted_on_request():
-    train = make_synthetic_rollouts(16, seed=6, length=(25, 35), policy="act")
-    other = make_synthetic_rollouts(6, seed=7, length=(25, 35), policy="diffusion", id_prefix="other")
+def test_unseen_source_is_refused_or_fitted_on_request():
+    train = make_synthetic_rollouts(16, seed=6, length=(35, 45), policy="act")
+    other = make_synthetic_rollouts(6, seed=7, length=(35, 45), policy="diffusion", id_prefix="other")
     detector = TriInfoDetector(projection="pca", hidden_size=8, epochs=2).fit(train)
-    with pytest.raises(ValueError, match="no projection was trained for policy 'diffusion'.*unseen_policy='fit'"):
+    with pytest.raises(ValueError, match="no projection was trained for source 'diffusion@.*unseen_source='fit'"):
         detector.score(other)
-    transductive = TriInfoDetector(projection="pca", hidden_size=8, epochs=2, unseen_policy="fit").fit(train)
+    transductive = TriInfoDetector(projection="pca", hidden_size=8, epochs=2, unseen_source="fit").fit(train)
     assert [len(s) for s in transductive.score(other)] == list(other.lengths())
-    with pytest.raises(ValueError, match="several policies"):
+    with pytest.raises(ValueError, match="several sources"):
         TriInfoDetector(projection="pca", hidden_size=8, epochs=2).fit(train + other).monitor()
 
 
@@ -119,21 +123,27 @@ def test_bad_parameters_fail_at_construction():
         TriInfoDetector(metrics=("h_x",))
     with pytest.raises(ValueError, match="k=40 is too large"):
         TriInfoDetector(k=40)
-    with pytest.raises(ValueError, match="unseen_policy"):
-        TriInfoDetector(unseen_policy="guess")
+    with pytest.raises(ValueError, match="unseen_source"):
+        TriInfoDetector(unseen_source="guess")
+    with pytest.raises(ValueError, match="warmup must be one of"):
+        TriInfoDetector(warmup="half")
+    with pytest.raises(ValueError, match="scaling must be one of"):
+        LogRegDetector(scaling="minmax")
 
 
 @pytest.mark.parametrize("detector", [
     TriInfoDetector(hidden_size=16, epochs=3, vae_epochs=3),
     TriInfoDetector(metrics=("i_s_s1",), projection="pca", hidden_size=16, epochs=3),
     LogRegDetector(vae_epochs=3),
-], ids=["tri-info-small", "info-single-pca", "logreg"])
+    LogRegDetector(vae_epochs=3, summary=True),
+    TriInfoDetector(hidden_size=16, epochs=3, vae_epochs=3, warmup="grow", scaling="standard", clip=None),
+], ids=["tri-info-small", "info-single-pca", "logreg", "tri-info-summary", "tri-info-v1-pipeline"])
 def test_variants_conform(detector):
     assert len(check_detector(detector)) == 9
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("detector_id", ["tri-info", "tri-info-8", "logreg"] + [f"info:{m}" for m in (
+@pytest.mark.parametrize("detector_id", ["tri-info", "tri-info-8", "logreg", "tri-info-summary"] + [f"info:{m}" for m in (
     "h_s", "h_a", "i_s_a", "i_a_s1", "i_as_s1", "i_ss1_a", "i_s_s1", "i_a_a1")])
 def test_every_registered_variant_conforms_with_its_defaults(detector_id):
     assert len(check_detector(detector_id)) == 9
@@ -141,7 +151,8 @@ def test_every_registered_variant_conforms_with_its_defaults(detector_id):
 
 def test_registered_ids():
     ids = harness.registered("detectors")
-    assert {"tri-info", "tri-info-8", "logreg", "info:h_a", "info:i_ss1_a"} <= set(ids)
+    assert {"tri-info", "tri-info-8", "logreg", "tri-info-summary", "info:h_a", "info:i_ss1_a"} <= set(ids)
+    assert harness.make_detector("tri-info-summary").summary is True
     assert harness.make_detector("tri-info-8").metrics == ("h_s", "h_a", "i_s_a", "i_a_s1", "i_as_s1", "i_ss1_a",
                                                            "i_s_s1", "i_a_a1")
     assert harness.make_detector("info:h_s").metrics == ("h_s",)

@@ -24,8 +24,9 @@ def _markdown(frame: pd.DataFrame, digits: int = 3) -> str:
 
 
 def gru_against_logreg(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
-    """Single-metric AUC, GRU and LogReg side by side per metric and setting, with their difference."""
-    wide = tables["logreg_vs_gru"].pivot_table(index=["metric", "setting"], columns="model", values="auc_mean")
+    """Single-metric AUC, GRU and LogReg side by side per metric, AUC measure and setting, with their difference."""
+    wide = tables["logreg_vs_gru"].pivot_table(index=["metric", "measure", "setting"], columns="model",
+                                               values="auc_mean")
     wide = wide.reindex(columns=["GRU", "LogReg"])
     return wide.assign(**{"GRU - LogReg": wide["GRU"] - wide["LogReg"]})
 

@@ -13,7 +13,9 @@
 # task's 50-step limit (--full-length): the label is success at any step, and every rollout has the
 # same length, so no detector can read the outcome from an episode's length.
 #   act, diffusion:   LeRobot ACT (600 steps) and Diffusion Policy (1,500 steps), 50 expert demos,
-#                     on push and pull, ManiSkill and PyBullet;
+#                     on push and pull, ManiSkill and PyBullet. Embeddings are per step: ACT is queried
+#                     every step with temporal ensembling (the ACT paper's evaluation setting), Diffusion
+#                     encodes every step's observation and denoises once per 8-step call;
 #   scripted-noisy:   the scripted expert with action noise 0.25 on pick and 0.6 on push.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -8,6 +8,8 @@ itself on construction, so a rollout that exists is a rollout that is sound.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,6 +63,23 @@ class EpisodeInfo:
     def has(self, field_name: str) -> bool:
         """Whether the episode carries the per-step field ``field_name``."""
         return field_name in self.shapes
+
+    @property
+    def source(self) -> str:
+        """The fingerprint of the network and setting that produced the embeddings, for learned projections.
+
+        ``<policy name>@<env>#<hash>``, the hash over the policy plugin, the checkpoint's content hash
+        (``meta["checkpoint_sha256"]``; its path where the hash was not recorded), the policy options and
+        the environment. The display name alone is not enough: two separately trained networks may both be
+        called ``act``, and their feature spaces have nothing in common. Episodes without collection
+        metadata (built in code) fall back to the display name and env.
+        """
+        meta = self.meta or {}
+        parts = {"plugin": meta.get("policy_id", self.policy),
+                 "model": meta.get("checkpoint_sha256") or meta.get("checkpoint"),
+                 "options": meta.get("options") or {}, "env": self.env}
+        digest = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:10]
+        return f"{self.policy}@{self.env}#{digest}"
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable dict (shapes as lists)."""

@@ -6,6 +6,12 @@ spaced points and every calibration rollout's own step times, so θ is exact
 (not interpolated twice) at the steps of rollouts as long as a calibration
 one: on a rising score curve, interpolating the curves onto an even grid and
 θ back from it would put θ just below the very scores it was calibrated on.
+Steps a detector leaves NaN (no opinion yet, e.g. before its first full
+window) never alarm and take no part in the fit: a grid point next to an
+unscored step is NaN on that curve (``np.interp`` propagates NaN), and θ
+at a grid point is fitted from the curves that are scored there. Where no
+curve is scored, θ is carried from the nearest grid point where it is known.
+
 Two variants:
 
 * ``"pointwise"`` (the paper's): θ(g) is the finite-sample-corrected (1 − α)
@@ -19,7 +25,12 @@ Two variants:
   mean μ and the "Tfunc" modulation σ; on the rest, each curve's
   nonconformity is R = max_t (s(t) − μ(t)) / σ(t), and h is the
   finite-sample index R_(⌈(n₂ + 1)(1 − α)⌉). The guarantee is over the whole
-  curve: a new success alarms anywhere with probability ≤ α.
+  curve: a new success alarms anywhere with probability ≤ α. σ(t) has a
+  floor, ``modulation_floor`` × the pooled standard deviation of the
+  modulation curves' scores: where the successes agree to the last digit
+  (a constant stretch of score), an unfloored σ of ~1e-8 would turn a
+  rounding difference into an alarm, or inflate h for the whole curve.
+  The harness's headline rule (SAFE's and FAIL-Detect's choice).
 
 A rollout alarms at the first step whose score is strictly above θ, by more
 than a relative 1e-9 (:data:`TIE_TOLERANCE`). During the warm-up every rollout
@@ -31,6 +42,7 @@ tie into an alarm.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import Self
 
@@ -56,6 +68,27 @@ def conformal_rank(n: int, alpha: float) -> int:
     return math.ceil((n + 1) * (1 - alpha) - 1e-9)
 
 
+def minimum_band_size(alpha: float, train_fraction: float = 0.3) -> int:
+    """The fewest successes for which the band's split leaves enough calibration curves at ``alpha``."""
+    needed, n = minimum_calibration_size(alpha), 2
+    while n - max(1, int(round(train_fraction * n))) < needed:
+        n += 1
+    return n
+
+
+def minimum_size(alpha: float, method: str = "band") -> int:
+    """The fewest successes :class:`FunctionalCP` needs at ``alpha`` with ``method`` (default fractions)."""
+    return minimum_band_size(alpha) if method == "band" else minimum_calibration_size(alpha)
+
+
+def fill_gaps(grid: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` on ``grid`` with NaN points filled from the nearest known points (linear inside, constant out)."""
+    known = np.isfinite(values)
+    if known.all() or not known.any():
+        return values
+    return np.interp(grid, grid[known], values[known])
+
+
 def minimum_calibration_size(alpha: float) -> int:
     """The smallest n for which the finite-sample quantile exists (rank ≤ n)."""
     n = 1
@@ -71,8 +104,8 @@ class FunctionalCP:
     and, for the band, ``mean_``, ``modulation_`` and ``width_``.
     """
 
-    def __init__(self, alpha: float = 0.1, method: str = "pointwise", grid_size: int = 100,
-                 band_train_fraction: float = 0.3, seed: int = 0) -> None:
+    def __init__(self, alpha: float = 0.1, method: str = "band", grid_size: int = 100,
+                 band_train_fraction: float = 0.3, modulation_floor: float = 0.05, seed: int = 0) -> None:
         if not 0 < alpha < 1:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
         if method not in METHODS:
@@ -82,15 +115,22 @@ class FunctionalCP:
         self.alpha = alpha
         self.method = method
         self.grid_size = grid_size
+        if not 0 < band_train_fraction < 1:
+            raise ValueError(f"band_train_fraction must be in (0, 1), got {band_train_fraction}")
+        if modulation_floor < 0:
+            raise ValueError(f"modulation_floor must be non-negative, got {modulation_floor}")
         self.band_train_fraction = band_train_fraction
+        self.modulation_floor = modulation_floor
         self.seed = seed
 
     def fit(self, success_scores: Sequence[np.ndarray]) -> Self:
-        """Calibrate on the per-step scores of successful calibration rollouts."""
+        """Calibrate on the per-step scores of successful calibration rollouts (NaN steps unscored)."""
+        success_scores = [np.asarray(s, dtype=np.float64) for s in success_scores]
         self.grid_ = np.unique(np.concatenate([np.linspace(0.0, 1.0, self.grid_size),
                                                *(progress_of(len(s)) for s in success_scores)]))
-        curves = np.stack([np.interp(self.grid_, progress_of(len(s)), np.asarray(s, dtype=np.float64))
-                           for s in success_scores]) if len(success_scores) else np.empty((0, self.grid_size))
+        curves = np.stack([np.interp(self.grid_, progress_of(len(s)), s) for s in success_scores]) \
+            if success_scores else np.empty((0, len(self.grid_)))
+        curves = curves[np.isfinite(curves).any(axis=1)]  # a success with no scored step says nothing
         if self.method == "pointwise":
             self._fit_pointwise(curves)
         else:
@@ -102,9 +142,15 @@ class FunctionalCP:
         rank = conformal_rank(n, self.alpha)
         if rank > n:
             raise CalibrationSizeError(f"FunctionalCP(alpha={self.alpha}) needs at least "
-                                       f"{minimum_calibration_size(self.alpha)} successful calibration rollouts; "
-                                       f"got {n}")
-        self.threshold_ = np.sort(curves, axis=0)[rank - 1]
+                                       f"{minimum_calibration_size(self.alpha)} successful calibration rollouts "
+                                       f"with a scored step; got {n}")
+        scored = np.isfinite(curves).sum(axis=0)
+        ranks = np.array([conformal_rank(m, self.alpha) for m in range(n + 1)])[scored]
+        ordered = np.sort(curves, axis=0)  # NaN sorts last, so the first `scored` rows are the scored values
+        threshold = np.full(len(self.grid_), np.nan)
+        known = ranks <= scored
+        threshold[known] = ordered[ranks[known] - 1, np.flatnonzero(known)]
+        self.threshold_ = fill_gaps(self.grid_, threshold)
 
     def _fit_band(self, curves: np.ndarray) -> None:
         n = len(curves)
@@ -115,18 +161,22 @@ class FunctionalCP:
             raise CalibrationSizeError(
                 f"FunctionalCP(alpha={self.alpha}, method='band') needs at least {needed} calibration curves after "
                 f"the {self.band_train_fraction:.0%} modulation split, i.e. "
-                f"{needed + max(1, math.ceil(self.band_train_fraction * needed))} successes; got {n}")
+                f"{minimum_band_size(self.alpha, self.band_train_fraction)} successes with a scored step; got {n}")
         order = np.random.default_rng(self.seed).permutation(n)
         train, cal = curves[order[:n_train]], curves[order[n_train:]]
-        self.mean_ = train.mean(axis=0)
-        deviations = np.abs(train - self.mean_)
-        rank = conformal_rank(n_train, self.alpha)
-        if rank > n_train:
-            self.modulation_ = deviations.max(axis=0) + 1e-8
-        else:
-            gamma = np.sort(deviations.max(axis=1))[rank - 1]
-            self.modulation_ = deviations[deviations.max(axis=1) <= gamma].max(axis=0) + 1e-8
-        nonconformity = np.max((cal - self.mean_) / self.modulation_, axis=1)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN grid points stay NaN, then are carried
+            mean = fill_gaps(self.grid_, np.nanmean(train, axis=0))
+            deviations = np.abs(train - mean)
+            largest = np.nanmax(deviations, axis=1)
+            rank = conformal_rank(n_train, self.alpha)
+            typical = deviations if rank > n_train else deviations[largest <= np.sort(largest)[rank - 1]]
+            modulation = fill_gaps(self.grid_, np.nanmax(typical, axis=0))
+        spread = float(np.nanstd(train)) if np.isfinite(train).any() else 0.0
+        floor = max(self.modulation_floor * spread, 1e-8)
+        self.mean_ = mean
+        self.modulation_ = np.maximum(np.nan_to_num(modulation, nan=floor), floor)
+        nonconformity = np.nanmax((cal - self.mean_) / self.modulation_, axis=1)
         self.width_ = float(np.sort(nonconformity)[conformal_rank(n_cal, self.alpha) - 1])
         self.threshold_ = self.mean_ + self.width_ * self.modulation_
 
@@ -134,7 +184,8 @@ class FunctionalCP:
         learned = {name: np.asarray(getattr(self, name)).tolist() for name in
                    ("grid_", "threshold_", "mean_", "modulation_", "width_") if hasattr(self, name)}
         return {"params": {"alpha": self.alpha, "method": self.method, "grid_size": self.grid_size,
-                           "band_train_fraction": self.band_train_fraction, "seed": self.seed}, "learned": learned}
+                           "band_train_fraction": self.band_train_fraction,
+                           "modulation_floor": self.modulation_floor, "seed": self.seed}, "learned": learned}
 
     @classmethod
     def from_state(cls, state: dict) -> FunctionalCP:
@@ -150,9 +201,10 @@ class FunctionalCP:
         return np.interp(progress, self.grid_, self.threshold_)
 
     def exceeds(self, scores: np.ndarray | float, progress: np.ndarray | float) -> np.ndarray | bool:
-        """Whether ``scores`` at normalised times ``progress`` are above θ (beyond the tie tolerance)."""
+        """Whether ``scores`` at normalised times ``progress`` are above θ (beyond the tie tolerance); NaN never is."""
         threshold = self.threshold(progress)
-        return np.asarray(scores) > threshold + TIE_TOLERANCE * np.maximum(1.0, np.abs(threshold))
+        with np.errstate(invalid="ignore"):
+            return np.asarray(scores) > threshold + TIE_TOLERANCE * np.maximum(1.0, np.abs(threshold))
 
     def alarm_step(self, scores: np.ndarray) -> int | None:
         """The first step whose score is above θ, or None."""

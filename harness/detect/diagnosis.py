@@ -17,6 +17,7 @@ from its first alarm (or, without an alarm, from its highest score) to the end.
 
 from __future__ import annotations
 
+import warnings
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from typing import Self
 
 import numpy as np
 
-from harness.detect.conformal import progress_of
+from harness.detect.conformal import fill_gaps, progress_of
 from harness.errors import NotFittedError
 
 MODES = ("freeze", "drift", "phantom_grasp", "unknown")
@@ -57,8 +58,12 @@ class ModeDiagnoser:
         self.grid_ = np.linspace(0.0, 1.0, self.grid_size)
         curves = np.stack([np.stack([np.interp(self.grid_, progress_of(len(v)), v[:, q])
                                      for q in range(v.shape[1])], axis=1) for v in success_values])
-        self.mean_ = curves.mean(axis=0)
-        self.std_ = np.maximum(curves.std(axis=0), self.min_std)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # grid points no success scores: carried below
+            mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
+        self.mean_ = np.stack([fill_gaps(self.grid_, mean[:, q]) for q in range(mean.shape[1])], axis=1)
+        self.std_ = np.maximum(np.nan_to_num(np.stack([fill_gaps(self.grid_, std[:, q]) for q in range(std.shape[1])],
+                                                      axis=1), nan=self.min_std), self.min_std)
         return self
 
     def to_state(self) -> dict[str, object]:
@@ -101,8 +106,11 @@ class ModeDiagnoser:
         return Diagnosis(mode, named, drivers)
 
     def diagnose_rollout(self, values: np.ndarray, scores: np.ndarray, alarm_step: int | None) -> Diagnosis:
-        """The rollout's mode: the majority step mode from the alarm (or peak score) onwards."""
-        start = alarm_step if alarm_step is not None else int(np.argmax(scores))
+        """The rollout's mode: the majority step mode from the alarm (or peak scored step) onwards."""
+        scored = np.isfinite(scores)
+        if alarm_step is None and not scored.any():
+            return Diagnosis("unknown", {}, ())
+        start = alarm_step if alarm_step is not None else int(np.argmax(np.where(scored, scores, -np.inf)))
         z = self.z_scores(values, progress_of(len(values)))
         steps = [self.mode_of(row) for row in z[start:]]
         votes = Counter(d.mode for d in steps if d.mode != "unknown")

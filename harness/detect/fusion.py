@@ -1,7 +1,9 @@
 """Late mean fusion of independently trained per-signal detectors.
 
 The fused probability is the mean of the chosen signals' P(failure); the
-fused score is that mean z-normalised with training statistics. The
+fused score is that mean z-normalised with training statistics. A step where
+a fused signal is unscored (NaN) has no fused score (NaN), and the training
+statistics are pooled over the steps where every signal is scored. The
 statistics are kept as the per-signal means and covariance of training
 probabilities (pooled over steps), so any subset of signals can be fused
 later, without retraining, with its exact training mean and spread.
@@ -21,6 +23,9 @@ class MeanFusion:
     def fit(self, signals: Sequence[str], train_probabilities: Sequence[np.ndarray]) -> Self:
         """``train_probabilities``: one (T, m) array per training rollout, columns in ``signals`` order."""
         pooled = np.vstack(train_probabilities)
+        pooled = pooled[np.isfinite(pooled).all(axis=1)]
+        if len(pooled) == 0:
+            raise ValueError("no training step where every signal is scored")
         self.signals_ = tuple(signals)
         self.mean_ = pooled.mean(axis=0)
         self.cov_ = np.atleast_2d(np.cov(pooled, rowvar=False, ddof=0))

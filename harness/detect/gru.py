@@ -4,11 +4,19 @@ A single-layer GRU reads a per-step signal (input dimension 1, or more for
 multivariate variants); an MLP head hidden → hidden/2 → 1 with ReLU and
 dropout 0.1 gives a logit, and the sigmoid of it is P(failure) at every step.
 Every step inherits its trajectory's label; the loss is the per-step binary
-cross-entropy averaged over each trajectory's valid steps, then over the batch
-(the paper's (1/T)·Σ_t BCE), with padding masked out. Adam, learning rate
-1e-3, weight decay 1e-4, 50 epochs by default. Early stopping on a
-stratified validation split is available with ``validation_fraction > 0``
-(the best epoch's weights are kept); it is off by default.
+cross-entropy averaged over each trajectory's scored steps, then over the
+batch (the paper's (1/T)·Σ_t BCE), with padding masked out.
+
+**Unscored steps.** A NaN input step ("no opinion yet", e.g. before the
+first full window) is fed as 0, takes no part in the loss, and its output is
+NaN; so the GRU starts from the same state for every rollout at its first
+scored step, and a rollout with no scored step takes no part in training.
+
+Adam, learning rate 1e-3, weight decay 1e-4, at most 50 epochs, with early
+stopping on a stratified validation split on by default
+(``validation_fraction=0.2``, ``patience=10``; the best epoch's weights are
+kept): the paper's 50 epochs were tuned on 3,290 trajectories, and on the
+100–300 of a typical protocol a fixed count either underfits or overfits.
 
 Training runs in float32. Inference runs in float64 (a copy of the weights),
 batched or one step at a time (:class:`StackedGRUStepper`); the two agree to
@@ -51,8 +59,10 @@ def _as_sequences(sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
         array = array[:, None] if array.ndim == 1 else array
         if array.ndim != 2 or len(array) == 0:
             raise ValueError(f"sequence {index}: expected shape (T,) or (T, d) with T >= 1, got {array.shape}")
-        if not np.isfinite(array).all():
-            raise ValueError(f"sequence {index}: non-finite value at step {int(np.flatnonzero(~np.isfinite(array).all(1))[0])}")
+        if np.isinf(array).any():
+            step = int(np.flatnonzero(np.isinf(array).any(1))[0])
+            raise ValueError(f"sequence {index}: infinite value at step {step} (NaN marks an unscored step; "
+                             "Inf is an error)")
         out.append(array)
     if len({s.shape[1] for s in out}) > 1:
         raise ValueError(f"sequences have different input dimensions {sorted({s.shape[1] for s in out})}")
@@ -60,15 +70,19 @@ def _as_sequences(sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 
 def padded_batch(sequences: list[np.ndarray], dtype: Any) -> tuple[Any, Any]:
-    """Sequences (T_i, d) zero-padded to a torch batch (B, T_max, d), and the (B, T_max) mask of real steps."""
+    """Sequences (T_i, d) zero-padded to a torch batch (B, T_max, d), and the (B, T_max) mask of scored steps.
+
+    NaN (unscored) steps are fed as 0 and masked out, like padding.
+    """
     import torch
 
     length = max(len(s) for s in sequences)
     batch = np.zeros((len(sequences), length, sequences[0].shape[1]))
     mask = np.zeros((len(sequences), length))
     for row, sequence in enumerate(sequences):
-        batch[row, :len(sequence)] = sequence
-        mask[row, :len(sequence)] = 1.0
+        scored = np.isfinite(sequence).all(axis=1)
+        batch[row, :len(sequence)] = np.where(np.isfinite(sequence), sequence, 0.0)
+        mask[row, :len(sequence)] = scored
     return torch.as_tensor(batch, dtype=dtype), torch.as_tensor(mask, dtype=dtype)
 
 
@@ -81,7 +95,7 @@ class SignalGRU:
     """
 
     def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
-                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
+                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.2,
                  patience: int = 10) -> None:
         self.hidden_size = hidden_size
         self.epochs = epochs
@@ -104,6 +118,10 @@ class SignalGRU:
         labels = np.asarray(labels, dtype=np.float64)
         if len(labels) != len(sequences) or len(sequences) == 0:
             raise ValueError(f"need one label per sequence: {len(sequences)} sequences, {len(labels)} labels")
+        scored = [i for i, s in enumerate(sequences) if np.isfinite(s).all(axis=1).any()]
+        if not scored:
+            raise ValueError("no sequence has a scored (non-NaN) step; episodes may be shorter than the window")
+        sequences, labels = [sequences[i] for i in scored], labels[scored]
         torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
         train_rows, val_rows = self._split(labels, seed)
@@ -160,7 +178,9 @@ class SignalGRU:
         logits = self.model_(inputs)
         per_step = torch.nn.functional.binary_cross_entropy_with_logits(
             logits, target[:, None].expand_as(logits), reduction="none")
-        return ((per_step * mask).sum(dim=1) / mask.sum(dim=1)).mean()
+        counts = mask.sum(dim=1)
+        per_rollout = (per_step * mask).sum(dim=1) / counts.clamp(min=1.0)
+        return per_rollout[counts > 0].mean()
 
     def _inference_model(self) -> Any:
         import copy
@@ -172,7 +192,7 @@ class SignalGRU:
         return self._inference
 
     def predict_proba(self, sequences: Sequence[np.ndarray], batch_size: int = 256) -> list[np.ndarray]:
-        """P(failure) at every step of each sequence (float64 inference)."""
+        """P(failure) at every step of each sequence (float64 inference), NaN at unscored (NaN) steps."""
         import torch
 
         model = self._inference_model()
@@ -183,7 +203,8 @@ class SignalGRU:
                 chunk = sequences[start:start + batch_size]
                 inputs, _ = padded_batch(chunk, torch.float64)
                 probabilities = torch.sigmoid(model(inputs)).numpy()
-                out.extend(probabilities[row, :len(s)].copy() for row, s in enumerate(chunk))
+                out.extend(np.where(np.isfinite(s).all(axis=1), probabilities[row, :len(s)], np.nan)
+                           for row, s in enumerate(chunk))
         return out
 
     def state_dict(self) -> dict[str, Any]:
@@ -239,10 +260,13 @@ class StackedGRUStepper:
         self._hidden = np.zeros((len(self._w_ih), self._hidden_size))
 
     def step(self, x: np.ndarray | float) -> np.ndarray:
-        """Advance every GRU by one step with its input ``x[i]``; return each P(failure)."""
+        """Advance every GRU by one step with its input ``x[i]``; return each P(failure), NaN where ``x[i]`` is NaN."""
         out = np.empty(len(self._w_ih))
-        _gru_step(np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64), self._w_ih, self._b_ih, self._w_hh,
-                  self._b_hh, self._head_1, self._head_1_bias, self._head_2, self._head_2_bias, self._hidden, out)
+        x = np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64)
+        unscored = np.isnan(x)
+        _gru_step(np.where(unscored, 0.0, x), self._w_ih, self._b_ih, self._w_hh, self._b_hh, self._head_1,
+                  self._head_1_bias, self._head_2, self._head_2_bias, self._hidden, out)
+        out[unscored] = np.nan
         return out
 
 

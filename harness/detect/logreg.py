@@ -1,8 +1,9 @@
 """The memoryless baseline: logistic regression on per-step signals, and the exhaustive subset search.
 
 Each step is scored on its own (no temporal model): scikit-learn's
-LogisticRegression (lbfgs, C = 1.0) on the step's signals z-normalised with
+LogisticRegression (lbfgs, C = 1.0) on the step's signals scaled with
 global training statistics, every step labelled with its trajectory's outcome.
+Unscored steps (a NaN feature) are left out of the fit and score NaN.
 The subset search fits one model per non-empty subset of the eight metrics
 (255) and ranks them by pooled per-step AUC on held-out rollouts, reproducing
 the layout of the paper's table "feature_results".
@@ -20,12 +21,23 @@ from sklearn.metrics import roc_auc_score
 
 
 def fit_step_logreg(features: Sequence[np.ndarray], labels: np.ndarray) -> LogisticRegression:
-    """LogisticRegression(lbfgs, C=1) on per-step (T, m) features, each step carrying its rollout's label."""
+    """LogisticRegression(lbfgs, C=1) on the scored steps of per-step (T, m) features, each with its rollout's label."""
     x = np.vstack(features)
     y = np.concatenate([np.full(len(f), label) for f, label in zip(features, labels)])
+    scored = np.isfinite(x).all(axis=1)
+    x, y = x[scored], y[scored]
     if len(np.unique(y)) < 2:
-        raise ValueError("logistic regression needs training rollouts of both outcomes")
+        raise ValueError("logistic regression needs scored training steps of both outcomes")
     return LogisticRegression(solver="lbfgs", C=1.0, max_iter=1000).fit(x, y)
+
+
+def predict_steps(model: LogisticRegression, features: np.ndarray) -> np.ndarray:
+    """P(failure) of each step of one rollout's (T, m) features; NaN where a feature is unscored."""
+    scored = np.isfinite(features).all(axis=1)
+    out = np.full(len(features), np.nan)
+    if scored.any():
+        out[scored] = model.predict_proba(features[scored])[:, 1]
+    return out
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,10 @@
 
 Subclasses provide the signals (:meth:`SignalFusionDetector._signals`); the
 pipeline does the rest, identically for Tri-Info and every signal-based
-baseline, so comparisons differ only in the signals. Calibration (conformal
+baseline, so comparisons differ only in the signals. Steps where a signal is
+NaN (no opinion yet: before the first full window) stay NaN through scaling,
+the GRUs and fusion, so the detector's score is NaN there: no alarm, no
+pooling, no calibration, no loss. Calibration (conformal
 thresholds) stays outside, in the harness; :meth:`calibrate` is the same
 :class:`FunctionalCP` offered as a convenience, and also fits the mode
 diagnoser on the calibration successes.
@@ -12,7 +15,7 @@ from __future__ import annotations
 
 import abc
 import copy
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Self
 
@@ -76,11 +79,15 @@ class SignalFusionDetector(Detector):
 
     GRU hyperparameters are the subclass's ``__init__`` keywords
     ``hidden_size``, ``epochs``, ``batch_size``, ``learning_rate``,
-    ``weight_decay``, ``dropout`` and ``validation_fraction``; ``fuse`` picks
-    the signals to fuse (default: all), and can change after fitting with
-    :meth:`with_fusion`.
+    ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience``
+    (early stopping); ``scaling`` and ``clip`` configure the
+    :class:`~harness.info.MetricScaler`; ``fuse`` picks the signals to fuse
+    (default: all), and can change after fitting with :meth:`with_fusion`.
     """
 
+    scaling: str
+    clip: float | None
+    patience: int
     hidden_size: int
     epochs: int
     batch_size: int
@@ -103,23 +110,23 @@ class SignalFusionDetector(Detector):
 
     @abc.abstractmethod
     def _signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        """Raw signal arrays (T, m) per rollout; NaN marks warm-up steps."""
+        """Raw signal arrays (T, m) per rollout; NaN marks unscored (warm-up) steps."""
 
     @abc.abstractmethod
-    def _signal_stream(self, policy: str) -> Any:
-        """Per-step signal extractor with ``reset()`` and ``update(record) -> (m,)``."""
+    def _signal_stream(self, source: str | None) -> Any:
+        """Per-step signal extractor for ``source`` (None: the only one): ``reset()``, ``update(record) -> (m,)``."""
 
     # -- pipeline -------------------------------------------------------------------------------
     def _gru(self) -> SignalGRU:
         return SignalGRU(hidden_size=self.hidden_size, epochs=self.epochs, batch_size=self.batch_size,
                          learning_rate=self.learning_rate, weight_decay=self.weight_decay, dropout=self.dropout,
-                         validation_fraction=self.validation_fraction)
+                         validation_fraction=self.validation_fraction, patience=self.patience)
 
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
         self._check_rollouts(train)
         train = train.load()
         self._fit_signals(train, seed)
-        self.scaler_ = MetricScaler().fit(self._signals(train))
+        self.scaler_ = MetricScaler(self.scaling, self.clip).fit(self._signals(train))
         normalised = self.normalised_signals(train)
         labels = train.labels()
         self.grus_ = {name: self._gru().fit([z[:, q] for z in normalised], labels, seed=seed + q)
@@ -128,7 +135,7 @@ class SignalFusionDetector(Detector):
         return self
 
     def normalised_signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        """Signals z-normalised with training statistics (warm-up steps at 0)."""
+        """Signals scaled with training statistics (unscored steps stay NaN)."""
         return [self.scaler_.transform(values) for values in self._signals(rollouts)]
 
     def _probabilities(self, normalised: list[np.ndarray]) -> list[np.ndarray]:
@@ -154,7 +161,7 @@ class SignalFusionDetector(Detector):
         return view
 
     # -- calibration and diagnosis --------------------------------------------------------------
-    def calibrate(self, calibration: RolloutSet, *, alpha: float = 0.1, method: str = "pointwise") -> Self:
+    def calibrate(self, calibration: RolloutSet, *, alpha: float = 0.1, method: str = "band") -> Self:
         """Fit the conformal threshold and the mode diagnoser on the calibration set's successes."""
         self._check_fitted()
         successes = calibration.successes().load()
@@ -199,14 +206,14 @@ class SignalFusionDetector(Detector):
         """Inverse of :meth:`_signal_state`."""
 
     # -- online use -----------------------------------------------------------------------------
-    def monitor(self, *, policy: str | None = None, horizon: int | None = None) -> SignalMonitor:
-        """A streaming monitor; ``horizon`` (expected episode length) maps steps to progress for θ."""
-        self._check_fitted()
-        return SignalMonitor(self, self._signal_stream(monitored_policy(policy, self.signal_policies())), horizon)
+    def monitor(self, *, source: str | None = None, horizon: int | None = None) -> SignalMonitor:
+        """A streaming monitor for one source; ``horizon`` (expected episode length) maps steps to progress for θ.
 
-    @abc.abstractmethod
-    def signal_policies(self) -> list[str]:
-        """Policies the signals were fitted for (the monitor serves one of them)."""
+        ``source`` is a source fingerprint or a policy name that identifies one source the detector was
+        trained on (None when it knows only one). Its score is NaN until the signals can speak.
+        """
+        self._check_fitted()
+        return SignalMonitor(self, self._signal_stream(source), horizon)
 
 
 class SignalMonitor:
@@ -253,13 +260,21 @@ class SignalMonitor:
                           names=detector.signal_names, z=z, progress=progress, diagnoser=self._diagnoser)
 
 
-def monitored_policy(policy: str | None, known: list[str]) -> str:
-    """The policy a monitor serves: ``policy`` if the detector knows it, or the only one it knows."""
-    if policy is None:
-        if len(known) != 1:
-            raise ValueError(f"this detector was trained on several policies {known}; name one")
-        return known[0]
-    if policy not in known:
-        raise ValueError(f"this detector has no signals fitted for policy {policy!r} (it knows {known}); fit it on "
-                         f"rollouts that include {policy!r}")
-    return policy
+def resolve_source(requested: str | None, names: Mapping[str, str]) -> str:
+    """The source a monitor serves, from ``names`` (source fingerprint → policy name) of the trained sources.
+
+    ``requested`` is a fingerprint, a policy name that names exactly one trained source, or None when the
+    detector knows only one source.
+    """
+    known = sorted(names)
+    if requested in names:
+        return requested
+    candidates = known if requested is None else [source for source in known if names[source] == requested]
+    if len(candidates) == 1:
+        return candidates[0]
+    if requested is None:
+        raise ValueError(f"this detector was trained on several sources {known}; name one")
+    if not candidates:
+        raise ValueError(f"this detector has no signals fitted for {requested!r} (it knows {known}); fit it on "
+                         f"rollouts that include {requested!r}")
+    raise ValueError(f"policy {requested!r} names several sources {candidates}; pass one of these fingerprints")

@@ -4,7 +4,13 @@ Conventions: failure is the positive class (label 1); a rollout's first alarm
 is the first step whose score is strictly above the threshold θ(t); times are
 normalised, step t of T at t / (T − 1).
 
-* AUC of the max-pooled score, P_max = max_t s_t (scikit-learn's ROC AUC).
+* NaN scores mean "no opinion yet" (e.g. before a detector's first full
+  window): they never alarm and never enter pooling. A rollout with no
+  scored step at all pools below every scored one (it never alarms, so it is
+  predicted a success); :func:`unscored_count` says how many there were.
+* AUC of the max-pooled score, P_max = max_t s_t over scored steps (scikit-learn's ROC AUC).
+* Per-step AUC: every scored step of every rollout is one sample labelled
+  with its rollout's outcome (the paper's metric for memoryless models).
 * Balanced accuracy versus progress: at progress p, a rollout counts as
   flagged if it alarmed at a normalised time ≤ p; BA = (TPR + TNR) / 2.
 * At the first alarm: TPR, TNR, BA, and the mean detection time over true
@@ -29,12 +35,86 @@ PROGRESS_POINTS = tuple(np.round(np.arange(1, 11) / 10, 1))
 ALPHAS = (0.05, 0.10, 0.15, 0.20)
 
 
+def max_pooled(scores: Sequence[np.ndarray]) -> np.ndarray:
+    """Each rollout's largest scored value; rollouts with no scored step get a value below every scored one."""
+    pooled = np.array([np.nanmax(s) if np.isfinite(s).any() else np.nan for s in map(np.asarray, scores)])
+    finite = pooled[np.isfinite(pooled)]
+    floor = (finite.min() - 1.0) if len(finite) else 0.0
+    return np.where(np.isfinite(pooled), pooled, floor)
+
+
+def unscored_count(scores: Sequence[np.ndarray]) -> int:
+    """How many rollouts have no scored (finite) step."""
+    return sum(not np.isfinite(np.asarray(s)).any() for s in scores)
+
+
+def first_scored_step(scores: Sequence[np.ndarray]) -> int | None:
+    """The earliest step at which the detector scored any of these rollouts (None if it scored none)."""
+    firsts = [int(np.flatnonzero(np.isfinite(s))[0]) for s in map(np.asarray, scores) if np.isfinite(s).any()]
+    return min(firsts) if firsts else None
+
+
+def first_scored_progress(scores: Sequence[np.ndarray]) -> float:
+    """The earliest normalised time (t / (T − 1)) of a scored step over these rollouts; 1.0 if none is scored."""
+    times = [np.flatnonzero(np.isfinite(s))[0] / max(len(s) - 1, 1) for s in map(np.asarray, scores)
+             if np.isfinite(s).any()]
+    return float(min(times)) if times else 1.0
+
+
 def auc_max_pooled(scores: Sequence[np.ndarray], labels: np.ndarray) -> float:
-    """ROC AUC of each rollout's maximum score; NaN when only one class is present."""
+    """ROC AUC of each rollout's maximum scored value; NaN when only one class is present."""
     labels = np.asarray(labels)
     if len(np.unique(labels)) < 2:
         return float("nan")
-    return float(roc_auc_score(labels, [np.max(s) for s in scores]))
+    return float(roc_auc_score(labels, max_pooled(scores)))
+
+
+def auc_per_step(scores: Sequence[np.ndarray], labels: np.ndarray) -> float:
+    """ROC AUC over all scored rollout-steps, each labelled with its rollout's outcome; NaN with one class."""
+    values = [np.asarray(s, dtype=np.float64) for s in scores]
+    y = np.concatenate([np.full(np.isfinite(v).sum(), label) for v, label in zip(values, np.asarray(labels))])
+    x = np.concatenate([v[np.isfinite(v)] for v in values]) if values else np.empty(0)
+    if len(np.unique(y)) < 2:
+        return float("nan")
+    return float(roc_auc_score(y, x))
+
+
+@dataclass(frozen=True)
+class CalibrationCheck:
+    """Empirical true-negative rate on test successes against the 1 − α the threshold promises.
+
+    ``low``/``high``: the Clopper–Pearson 95% interval of the TNR; ``short`` is
+    True when even the interval's top lies below 1 − α (the rule alarms on
+    successes more often than α allows, beyond sampling noise).
+    """
+
+    alpha: float
+    successes: int
+    tnr: float
+    low: float
+    high: float
+
+    @property
+    def short(self) -> bool:
+        return bool(self.successes > 0 and self.high < 1 - self.alpha)
+
+    def as_dict(self) -> dict[str, float | int | bool]:
+        return {"alpha": self.alpha, "successes": self.successes, "tnr": self.tnr, "tnr_low": self.low,
+                "tnr_high": self.high, "short": self.short}
+
+
+def calibration_check(alarm_progress: np.ndarray, labels: np.ndarray, alpha: float,
+                      level: float = 0.95) -> CalibrationCheck:
+    """TNR over the test successes (no alarm anywhere) with its exact binomial interval."""
+    from scipy.stats import beta
+
+    quiet = np.isnan(np.asarray(alarm_progress, dtype=np.float64)[np.asarray(labels) == 0])
+    n, k = len(quiet), int(quiet.sum())
+    tail = (1 - level) / 2
+    low = float(beta.ppf(tail, k, n - k + 1)) if k > 0 else 0.0
+    high = float(beta.ppf(1 - tail, k + 1, n - k)) if k < n else 1.0
+    return CalibrationCheck(alpha, n, k / n if n else float("nan"), low if n else float("nan"),
+                            high if n else float("nan"))
 
 
 def _rates(flagged: np.ndarray, labels: np.ndarray) -> tuple[float, float]:

@@ -8,8 +8,11 @@ For the window W_t of the last ``window`` action embeddings a_{t−W+1..t}
 * ``cos``: 1 − mean over consecutive pairs of a_i·a_{i+1} / (‖a_i‖‖a_{i+1}‖) (a zero vector has similarity 0);
 * ``grad``: mean over consecutive pairs of ‖a_{i+1} − a_i‖₁.
 
-A score is NaN until the window holds enough points: 2 for ``var``, ``cos``
-and ``grad``, k + 1 for ``knn``. Each score is one function of the window, so
+A score is NaN ("no opinion yet") until the first full window, t = W − 1
+(``warmup="full"``, the default, as for the information metrics). With
+``warmup="grow"`` (outside the paper) it is reported from the first step
+whose growing window holds enough points: 2 for ``var``, ``cos`` and
+``grad``, k + 1 for ``knn``. Each score is one function of the window, so
 offline scoring and a streaming monitor compute the very same numbers.
 """
 
@@ -63,13 +66,22 @@ def action_score_function(name: str, k: int = 5) -> tuple[Callable[[np.ndarray],
     raise ValueError(f"unknown action score {name!r}; choose from {ACTION_SCORES}")
 
 
-def windowed_action_score(name: str, actions: np.ndarray, window: int = 30, k: int = 5) -> np.ndarray:
+def first_action_score_step(name: str, window: int, k: int = 5, warmup: str = "full") -> int:
+    """The first step score ``name`` reports under ``warmup``."""
+    from harness.info.windows import check_warmup
+
+    _, minimum = action_score_function(name, k)
+    return window - 1 if check_warmup(warmup) == "full" else minimum - 1
+
+
+def windowed_action_score(name: str, actions: np.ndarray, window: int = 30, k: int = 5,
+                          warmup: str = "full") -> np.ndarray:
     """Score ``name`` at every step of ``actions`` (T, d), NaN during warm-up."""
     if window < 2:
         raise ValueError(f"window must be at least 2, got {window}")
-    score, minimum = action_score_function(name, k)
+    score, _ = action_score_function(name, k)
     actions = np.asarray(actions, dtype=np.float64)
     out = np.full(len(actions), np.nan)
-    for t in range(minimum - 1, len(actions)):
+    for t in range(first_action_score_step(name, window, k, warmup), len(actions)):
         out[t] = score(actions[max(0, t - window + 1):t + 1])
     return out

@@ -1,4 +1,4 @@
-"""Z-normalisation of metric arrays with training statistics, and the pooled metric correlation matrix."""
+"""Scaling of metric arrays with training statistics, and the pooled metric correlation matrix."""
 
 from __future__ import annotations
 
@@ -12,36 +12,62 @@ from harness.errors import NotFittedError
 from harness.info.metrics import METRICS
 
 
-class MetricScaler:
-    """z = (x − μ) / σ per metric, with μ and σ pooled over the valid (non-NaN) steps of training rollouts.
+SCALINGS = ("robust", "standard")
 
-    Warm-up rows (NaN) become 0, the training mean, so downstream models see a
-    neutral value until the window holds enough samples. A metric with zero
-    training variance is divided by 1.
+
+class MetricScaler:
+    """Per-metric scaling with statistics pooled over the scored (non-NaN) steps of training rollouts.
+
+    * ``"robust"`` (default): z = (x − median) / IQR. A frozen window repeats
+      one embedding, and the tie jitter of 1e-10·max|x| then gives
+      H ≈ d·log(1e-10): a handful of such steps would set a mean and a
+      standard deviation for every other step, while the median and the
+      inter-quartile range do not move.
+    * ``"standard"``: z = (x − mean) / std, the paper's z-normalisation.
+
+    ``clip`` (default 5) bounds |z|, so the same outliers reach the GRU as
+    "very low" rather than as values 50 scale units out; ``None`` keeps them.
+    A metric with zero training spread is divided by 1. Unscored steps stay
+    NaN: what a consumer does with them is the consumer's rule (the GRU
+    pipeline masks them, see :mod:`harness.detect.gru`).
     """
+
+    def __init__(self, scaling: str = "robust", clip: float | None = 5.0) -> None:
+        if scaling not in SCALINGS:
+            raise ValueError(f"scaling must be one of {SCALINGS}, got {scaling!r}")
+        if clip is not None and not clip > 0:
+            raise ValueError(f"clip must be positive or None, got {clip!r}")
+        self.scaling = scaling
+        self.clip = clip
 
     def fit(self, metric_arrays: Sequence[np.ndarray]) -> Self:
         pooled = np.vstack(metric_arrays)
         if not np.isfinite(pooled).any(axis=0).all():
-            raise ValueError("some metric has no valid (non-NaN) training step; episodes may be shorter than "
-                             "the warm-up (k + 2 steps)")
-        self.mean_ = np.nanmean(pooled, axis=0)
-        std = np.nanstd(pooled, axis=0)
-        self.std_ = np.where(std > 0, std, 1.0)
+            raise ValueError("some metric has no scored (non-NaN) training step; episodes may be shorter than "
+                             "the first full window")
+        if self.scaling == "robust":
+            low, self.center_, high = np.nanpercentile(pooled, [25, 50, 75], axis=0)
+            spread = high - low
+        else:
+            self.center_, spread = np.nanmean(pooled, axis=0), np.nanstd(pooled, axis=0)
+        self.scale_ = np.where(spread > 0, spread, 1.0)
         return self
 
     def transform(self, values: np.ndarray) -> np.ndarray:
-        if not hasattr(self, "mean_"):
+        """Scaled values, NaN where the input is NaN."""
+        if not hasattr(self, "center_"):
             raise NotFittedError("MetricScaler is not fitted yet: call fit(training metric arrays) first")
-        return np.nan_to_num((np.asarray(values) - self.mean_) / self.std_, nan=0.0)
+        z = (np.asarray(values, dtype=np.float64) - self.center_) / self.scale_
+        return z if self.clip is None else np.clip(z, -self.clip, self.clip)
 
     def to_state(self) -> dict[str, Any]:
-        return {"mean": self.mean_.tolist(), "std": self.std_.tolist()}
+        return {"scaling": self.scaling, "clip": self.clip, "center": self.center_.tolist(),
+                "scale": self.scale_.tolist()}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> MetricScaler:
-        scaler = cls()
-        scaler.mean_, scaler.std_ = np.array(state["mean"]), np.array(state["std"])
+        scaler = cls(state["scaling"], state["clip"])
+        scaler.center_, scaler.scale_ = np.array(state["center"]), np.array(state["scale"])
         return scaler
 
 
@@ -69,19 +95,20 @@ def metric_correlation(rollouts: RolloutSet | Sequence[np.ndarray], **signal_par
 def per_policy_normalised_metrics(rollouts: RolloutSet, *, projection: str = "vae", seed: int = 0,
                                   progress: Callable[[Iterable[str]], Iterable[str]] = iter,
                                   **projection_params: Any) -> tuple[list[np.ndarray], np.ndarray]:
-    """All eight metrics, z-scored per policy, and the failure labels, grouped by policy (sorted).
+    """All eight metrics, scaled per source, and the failure labels, grouped by source (sorted fingerprints).
 
-    Each policy gets its own projection (``projection`` with ``projection_params``) and scaler, fitted on
-    its own rollouts: the label-free view used for the correlation heatmap and the signal traces.
-    ``progress`` wraps the iteration over policies (a progress bar).
+    Each source (:attr:`harness.data.EpisodeInfo.source`, the network that made the embeddings) gets its own
+    projection (``projection`` with ``projection_params``) and scaler, fitted on its own rollouts: the
+    label-free view used for the correlation heatmap and the signal traces. Unscored (warm-up) steps are NaN.
+    ``progress`` wraps the iteration over sources (a progress bar).
     """
     from harness.info.projection import make_projection
     from harness.info.signals import rolloutset_metrics
 
     signals: list[np.ndarray] = []
     labels: list[int] = []
-    for policy in progress(sorted({info.policy for info in rollouts.infos})):
-        source = rollouts.filter(policy=policy).load()
+    for key in progress(sorted({info.source for info in rollouts.infos})):
+        source = rollouts.filter(lambda info, key=key: info.source == key).load()
         fitted = make_projection(projection, **projection_params).fit(source, seed=seed)
         values = rolloutset_metrics(source, projection=fitted, metrics=METRICS)
         scaler = MetricScaler().fit(values)

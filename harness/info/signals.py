@@ -21,7 +21,7 @@ import numpy as np
 from harness.data import Rollout, RolloutSet
 from harness.info.metrics import METRICS, check_metrics
 from harness.info.projection import Projection
-from harness.info.windows import check_window, windowed_metrics
+from harness.info.windows import apply_warmup, check_warmup, check_window, windowed_metrics
 
 _CACHE_VERSION = "signals-v1"
 
@@ -84,28 +84,29 @@ def signal_key(states: np.ndarray, actions: np.ndarray, window: int, k: int, met
 
 def rolloutset_metrics(rollouts: RolloutSet, *, window: int = 30, k: int = 5, metrics: Sequence[str] = METRICS,
                        projection: Projection | None = None, n_jobs: int | None = None,
-                       cache: SignalCache | None = None) -> list[np.ndarray]:
-    """Metric arrays (T, len(metrics)) for each rollout, in order.
+                       cache: SignalCache | None = None, warmup: str = "full") -> list[np.ndarray]:
+    """Metric arrays (T, len(metrics)) for each rollout, in order, NaN on the steps ``warmup`` does not score.
 
-    ``projection`` (fitted) maps embeddings to the space the estimators see;
+    The cache holds the growing-window rows (the kernel's output), so both
+    warm-up rules share one entry. ``projection`` (fitted) maps embeddings to the space the estimators see;
     ``None`` uses the raw embeddings. ``n_jobs`` threads run the compiled
     kernel (default: all cores). ``cache`` defaults to :func:`default_cache`;
     pass ``SignalCache(None)`` to disable it.
     """
     window, k = check_window(window, k)
     metrics = check_metrics(metrics)
+    check_warmup(warmup)
     cache = default_cache() if cache is None else cache
 
     def compute(rollout: Rollout) -> np.ndarray:
         states, actions = (projection.transform(rollout) if projection is not None
                            else (rollout.state_emb, rollout.action_emb))
         key = signal_key(states, actions, window, k, metrics)
-        cached = cache.get(key)
-        if cached is not None:
-            return cached
-        values = windowed_metrics(states, actions, window=window, k=k, metrics=metrics)
-        cache.put(key, values)
-        return values
+        grown = cache.get(key)
+        if grown is None:
+            grown = windowed_metrics(states, actions, window=window, k=k, metrics=metrics, warmup="grow")
+            cache.put(key, grown)
+        return apply_warmup(grown, window, k, warmup)
 
     workers = n_jobs or os.cpu_count() or 1
     if workers == 1 or len(rollouts) < 2:

@@ -2,12 +2,18 @@
 
 At step t (0-based) the window holds the pairs (s_i, a_i) for
 i = max(0, t − W + 1) .. t. Once t ≥ W − 1 this is the paper's sliding window
-of W pairs. Warm-up: before that the window grows from the first step, and a
-metric is reported from the first step whose window holds k + 2 pairs (so
-that next-step metrics have k + 1 samples), i.e. from t = k + 1; earlier rows
-are NaN. The detection pipeline maps those NaN rows to the training mean, so
-an online detector produces scores from the first step and informative ones
-after k + 2 steps (7 steps, a third of a second at 20 Hz, with k = 5).
+of W pairs, and only there are the metrics defined as the paper defines them.
+
+Warm-up (``warmup``):
+
+* ``"full"`` (default, the paper's definition): rows t < W − 1 are NaN, "no
+  opinion yet"; the first scored step is t = W − 1.
+* ``"grow"`` (outside the paper, kept for comparison): before the first full
+  window the window grows from step 0, and a metric is reported from the
+  first step whose window holds k + 2 pairs (so that next-step metrics have
+  k + 1 samples), i.e. from t = k + 1. Those early values have a bias that
+  depends on the window size (next-step MI often exactly 0), the same for
+  successes and failures, which is why it is off by default.
 """
 
 from __future__ import annotations
@@ -19,6 +25,28 @@ import numpy as np
 from harness.info import kernels
 from harness.info.estimators import as_samples
 from harness.info.metrics import METRICS, kernel_plan
+
+
+WARMUPS = ("full", "grow")
+
+
+def check_warmup(warmup: str) -> str:
+    """Validate a warm-up rule (see the module notes)."""
+    if warmup not in WARMUPS:
+        raise ValueError(f"warmup must be one of {WARMUPS}, got {warmup!r}")
+    return warmup
+
+
+def first_metric_step(window: int, k: int, warmup: str = "full") -> int:
+    """The first step whose metrics are reported under ``warmup``."""
+    return window - 1 if check_warmup(warmup) == "full" else k + 1
+
+
+def apply_warmup(values: np.ndarray, window: int, k: int, warmup: str = "full") -> np.ndarray:
+    """Metric rows (T, m) computed with a growing window, with the rows ``warmup`` does not score set to NaN."""
+    out = np.array(values, dtype=np.float64, copy=True)
+    out[:first_metric_step(window, k, warmup)] = np.nan
+    return out
 
 
 def check_window(window: int, k: int) -> tuple[int, int]:
@@ -68,13 +96,15 @@ def _paired(state_emb: np.ndarray, action_emb: np.ndarray) -> tuple[np.ndarray, 
 
 
 def windowed_metrics(state_emb: np.ndarray, action_emb: np.ndarray, window: int = 30, k: int = 5,
-                     metrics: Sequence[str] = METRICS) -> np.ndarray:
+                     metrics: Sequence[str] = METRICS, warmup: str = "full") -> np.ndarray:
     """The metrics at every step of one trajectory: an array (T, len(metrics)), NaN during warm-up.
 
     One compiled call covers all windows; there is no Python loop per window.
     """
+    check_warmup(warmup)
     states, actions = _paired(state_emb, action_emb)
-    return _Kernel(window, k, metrics, states.shape[1], actions.shape[1]).rollout(states, actions)
+    grown = _Kernel(window, k, metrics, states.shape[1], actions.shape[1]).rollout(states, actions)
+    return apply_warmup(grown, window, k, warmup)
 
 
 class WindowedMetrics:
@@ -84,8 +114,9 @@ class WindowedMetrics:
     and equals the batch result at the same step to floating-point precision.
     """
 
-    def __init__(self, window: int = 30, k: int = 5, metrics: Sequence[str] = METRICS) -> None:
+    def __init__(self, window: int = 30, k: int = 5, metrics: Sequence[str] = METRICS, warmup: str = "full") -> None:
         self.window, self.k = check_window(window, k)
+        self.warmup = check_warmup(warmup)
         self.metrics = tuple(metrics)
         kernel_plan(self.metrics)
         self._kernel: _Kernel | None = None
@@ -109,6 +140,8 @@ class WindowedMetrics:
         out = np.empty(len(self.metrics))
         if not self._kernel.stream_step(self._states, self._actions, self._count, state, action, out):
             raise ValueError(f"step {self._count}: non-finite value (NaN or Inf) in the state or action")
+        if self._count < first_metric_step(self.window, self.k, self.warmup):
+            out[:] = np.nan
         self._count += 1
         return out
 

@@ -8,6 +8,7 @@ from typing import Any
 import pandas as pd
 
 from harness.report import Report, slug
+from harness.report.frame import RULE_NAMES
 from harness.report.tables import mean_std_pivot
 
 
@@ -55,8 +56,7 @@ class Views:
             rows = alpha[(alpha["rule"] == rule) & (alpha["alpha"] == value)]
             wide = rows.pivot_table(index="detector", columns="protocol_label", values="balanced_accuracy")
             wide.columns.name, wide.index.name = None, "detector"
-            rule_name = "functional CP" if rule == "fcp" else "native rule"
-            title = f"First-alarm balanced accuracy, {rule_name}, α = {value:g}"
+            title = f"First-alarm balanced accuracy, {RULE_NAMES[rule]}, α = {value:g}"
             sections.append(Section(title, _select(wide, detector, protocol)))
         return sections
 
@@ -69,6 +69,31 @@ class Views:
             rows = rows[rows["protocol"] == protocol]
         return rows.drop_duplicates(["protocol", "detector", "status", "reason"]).reset_index(drop=True)
 
+    def calibration(self, rule: str = "fcp", detector: str | None = None, protocol: str | None = None) -> Section:
+        """The calibration check as a wide table: pooled TNR [95% interval] per detector and protocol, per α."""
+        table = self.report.tables["calibration" if rule == "fcp" else "calibration_pointwise"]
+        if detector is not None:
+            table = table[table["detector"] == detector]
+        if protocol is not None:
+            table = table[table["protocol_label"] == protocol]
+        if table.empty:
+            wide = pd.DataFrame(index=pd.Index([], name="detector"))
+        else:
+            text = table.assign(check=[f"{r.tnr_pooled:.2f} [{r.tnr_low:.2f}, {r.tnr_high:.2f}]" + (" ✗" if r.short
+                                       else "") for r in table.itertuples()],
+                                column=table["protocol_label"] + " · α=" + table["alpha"].map("{:g}".format))
+            wide = text.pivot_table(index="detector", columns="column", values="check", aggfunc="first")
+            wide.columns.name, wide.index.name = None, "detector"
+        return Section(f"Calibration check, {RULE_NAMES[rule]}: TNR on test successes [exact 95% interval]", wide,
+                       "A threshold calibrated at α promises TNR ≥ 1 − α on successes (no alarm anywhere). "
+                       "Pooled over the seeds' test successes; ✗ marks an interval wholly below 1 − α.")
+
+    def floors(self) -> Section:
+        """Each detector against its declared sanity floor, per protocol."""
+        return Section("Sanity floors: each detector against its declared floor (AUC)", self.report.tables["floor"],
+                       "A detector's floor is a simpler detector on the same information that it must match "
+                       "(tri-info: tri-info-summary); below_floor marks a protocol where it does not.")
+
     def modes(self) -> pd.DataFrame:
         accuracy, lead = self.report.tables["attribution_accuracy"], self.report.tables["lead_time"]
         return lead.merge(accuracy.rename(columns={"n": "n_attributed"}), on="detector", how="left")
@@ -78,7 +103,12 @@ class Views:
         sections = [Section("AUC (mean ± std over seeds)", self.auc(detector, protocol),
                             "Max-pooled score AUC on the test rollouts; higher is better.")]
         sections += self.balanced_accuracy("fcp", detector, protocol)
+        sections.append(self.calibration("fcp", detector, protocol))
+        sections += self.balanced_accuracy("fcp-pointwise", detector, protocol)
+        sections.append(self.calibration("fcp-pointwise", detector, protocol))
         sections += self.balanced_accuracy("native", detector, protocol)
+        if not self.report.tables["floor"].empty and detector is None and protocol is None:
+            sections.append(self.floors())
         missing = self.not_applicable(detector, protocol)
         if not missing.empty:
             sections.append(Section("Cells not scored", missing, "n/a: the detector does not apply to the data "
@@ -94,6 +124,11 @@ class Views:
             latency = self.report.tables["latency"]
             sections.append(Section("Cost per step: one online monitor update and batch scoring (µs, median "
                                     "over cells)", latency))
+            start = self.report.tables["scoring_start"]
+            if detector is not None:
+                start = start[start["detector"] == detector]
+            sections.append(Section("First scored step", start, "Steps before it are NaN (no opinion yet, e.g. "
+                                    "before the first full window): they never alarm and are not pooled."))
         if detector is None and protocol is None:
             sections += self.ablations()
         return sections
@@ -105,8 +140,10 @@ class Views:
             ("Tri-Info metric sets (AUC, ID and OOD protocols)", tables["ablation"], ["group", "metrics"],
              "setting", "At the default W and k, on the protocols where more than one metric set ran. triplet: H(A), "
                         "I(A;A'), I(S,S';A); all eight: the whole family; single: one metric."),
-            ("One metric: GRU against logistic regression (AUC)", tables["logreg_vs_gru"], ["metric", "model"],
-             "setting", "The same single metric fed to the per-signal GRU or to a memoryless logistic regression."),
+            ("One metric: GRU against logistic regression (AUC)", tables["logreg_vs_gru"],
+             ["metric", "model", "measure"], "setting",
+             "The same single metric fed to the per-signal GRU or to a memoryless logistic regression, on both "
+             "AUCs: max-pooled (the leaderboard's) and per-step over all scored rollout-steps (the paper's)."),
             ("Sensitivity to the window W (AUC)", tables["sensitivity_window"], ["protocol_label", "metrics"],
              "window", "k held at its most common (default) value; one row per protocol and metric set."),
             ("Sensitivity to k, the neighbour count (AUC)", tables["sensitivity_k"], ["protocol_label", "metrics"],

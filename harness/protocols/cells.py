@@ -11,8 +11,20 @@ length before evaluation, so that episode length cannot leak the label.
 with the same projection, window, k and metrics computes no signal again.
 
 Out-of-distribution protocols get the OOD detector settings for parameters
-the matrix leaves unset: ``hidden_size=32`` and ``unseen_policy="fit"``
-(projections of an unseen policy fitted on its own rollouts, label-free).
+the matrix leaves unset: ``hidden_size=32`` and ``unseen_source="fit"``
+(projections of an unseen source refitted on its own rollouts, label-free).
+
+**Alarms.** The headline rule is the band variant of functional CP
+(``metrics``), which bounds the chance that a success alarms anywhere by α;
+the paper's pointwise rule is kept beside it (``metrics_pointwise``). Each
+α's metrics carry a calibration check: the TNR on test successes with its
+exact binomial 95% interval. The split tops calibration up with training
+successes so that the smallest α of the matrix can be calibrated (see
+:mod:`harness.protocols.splits`).
+
+**No opinion.** NaN scores never alarm and never enter pooling or
+calibration; the cell records the detector's ``first_scored_step`` on the
+test set, and ``unscored`` test rollouts (no scored step) per α.
 """
 
 from __future__ import annotations
@@ -29,15 +41,18 @@ import numpy as np
 
 from harness.contracts import NativelyCalibrated, step_records
 from harness.data import NotApplicableError, Rollout, RolloutSet
-from harness.detect.conformal import CalibrationSizeError, FunctionalCP, progress_of
+from harness.detect.conformal import METHODS, CalibrationSizeError, FunctionalCP, minimum_size, progress_of
 from harness.detect.diagnosis import can_diagnose
 from harness.errors import MonitorUnavailableError
-from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, task_min_lengths
+from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, first_scored_step, task_min_lengths
 from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
 from harness.info.signals import default_cache
 from harness.protocols.matrix import Cell
 
-OOD_SETTINGS = {"hidden_size": 32, "unseen_policy": "fit"}
+OOD_SETTINGS = {"hidden_size": 32, "unseen_source": "fit"}
+#: The headline alarm rule, and the result key of each rule's per-α metrics.
+HEADLINE_METHOD = "band"
+METRICS_KEY = {"band": "metrics", "pointwise": "metrics_pointwise"}
 FINISHED = ("ok", "n/a")
 
 
@@ -49,7 +64,7 @@ class CellOutcome:
     per-step score curve), ``length`` and ``scored_length`` (the steps the
     metrics read, after the cut to the task's shortest episode), the injected
     ``failure_mode`` and ``failure_onset`` (or None), the harness's first
-    ``alarm_step`` at the first calibrated α (or None), for detectors that diagnose the
+    ``alarm_step`` at the first calibrated α under the headline rule (or None), for detectors that diagnose the
     ``diagnosed_mode``, and for GRU-pipeline detectors the normalised
     ``signals`` (T, m) that fed the GRUs.
     """
@@ -93,18 +108,22 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
     result: dict[str, Any] = {
         "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
         "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
-        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(),
+        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": _declared_floor(cell),
     }
     cache = default_cache()
     lookups = (cache.hits, cache.misses)
     try:
-        split = protocol.split(rollouts, cell.seed)
+        split = protocol.split(rollouts, cell.seed,
+                               min_calibration_successes=minimum_size(min(cell.alphas), HEADLINE_METHOD))
         outcomes = set(split.test.labels().tolist())
         if len(outcomes) < 2:
             raise NotApplicableError(f"n/a: the test set holds only {'failures' if outcomes == {1} else 'successes'}"
                                      f" ({len(split.test)} episodes); AUC and balanced accuracy are undefined")
         result["sizes"] = {name: len(part) for name, part in
                            (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
+        result["sizes"] |= {"calibration_successes": len(split.calibration.successes()),
+                            "test_successes": len(split.test.successes()),
+                            "moved_to_calibration": split.moved_to_calibration}
         started = time.perf_counter()
         detector = make_detector(cell.detector_id, **params)
         result["resolved_params"] = detector.get_params()
@@ -122,9 +141,15 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(calibration), shortest)
         cut_test = truncate_to_task_min_length(test_scores, _tasks(split.test), shortest)
         labels = split.test.labels()
-        thresholds, result["alphas_na"] = calibrate_alphas(cut_calibration, cell.alphas)
-        result["metrics"] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
-                             for alpha, cp in thresholds.items()}
+        result["first_scored_step"] = first_scored_step(cut_test)
+        result["fit_notes"] = detector.fit_notes()
+        by_method = {}
+        for method in METHODS:
+            by_method[method], na = calibrate_alphas(cut_calibration, cell.alphas, method)
+            result["alphas_na" if method == HEADLINE_METHOD else f"alphas_na_{method}"] = na
+            result[METRICS_KEY[method]] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
+                                           for alpha, cp in by_method[method].items()}
+        thresholds = by_method[HEADLINE_METHOD]
         if isinstance(detector, NativelyCalibrated):
             result["native"], result["native_alphas_na"] = _native_metrics(detector, split.calibration, split.test,
                                                                            cell.alphas, shortest)
@@ -150,22 +175,29 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
     return CellOutcome(result)
 
 
-def calibrate_alphas(calibration_scores: list[np.ndarray], alphas: Sequence[float]
+def calibrate_alphas(calibration_scores: list[np.ndarray], alphas: Sequence[float], method: str = HEADLINE_METHOD
                      ) -> tuple[dict[float, FunctionalCP], dict[str, str]]:
-    """A FunctionalCP per α the calibration successes can support, and why the others are n/a.
+    """A FunctionalCP (``method``) per α the calibration successes can support, and why the others are n/a.
 
-    α = 0.05 needs 19 successes; a cell whose calibration set holds fewer still reports AUC and the
-    larger α. With no α feasible the cell is n/a.
+    α = 0.05 needs 27 successes with the band (19 pointwise); a cell whose calibration set holds fewer still
+    reports AUC and the larger α. With no α feasible under the headline rule the cell is n/a.
     """
     thresholds, not_applicable = {}, {}
     for alpha in alphas:
         try:
-            thresholds[alpha] = FunctionalCP(alpha).fit(calibration_scores)
+            thresholds[alpha] = FunctionalCP(alpha, method=method).fit(calibration_scores)
         except CalibrationSizeError as error:
             not_applicable[str(alpha)] = str(error)
-    if not thresholds:
+    if not thresholds and method == HEADLINE_METHOD:
         raise NotApplicableError(f"n/a: {next(iter(not_applicable.values()))}")
     return thresholds, not_applicable
+
+
+def _declared_floor(cell: Cell) -> str | None:
+    """The id of the detector's declared sanity floor (``PluginSpec.floor``), if any."""
+    from harness.registry import default_registry
+
+    return default_registry().entry("detectors", cell.detector_id).spec.floor
 
 
 def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: float) -> list[str | None]:
@@ -179,8 +211,8 @@ def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: 
 def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
     """Median cost of one online monitor update over a rollout of a training policy (µs); None without a monitor."""
     try:
-        wants_policy = "policy" in inspect.signature(detector.monitor).parameters
-        monitor = detector.monitor(policy=rollout.policy) if wants_policy else detector.monitor()
+        wants_source = "source" in inspect.signature(detector.monitor).parameters
+        monitor = detector.monitor(source=rollout.info().source) if wants_source else detector.monitor()
     except MonitorUnavailableError:
         return None
     costs = []

@@ -16,12 +16,22 @@ All but ``in-domain`` are out-of-distribution (``ood``): the runner gives their
 detectors the OOD settings (GRU hidden 32; projections fitted on the target
 policy's own rollouts). Calibration sets keep their failures; the harness
 calibrates on their successes.
+
+A conformal threshold at small α needs a minimum number of calibration
+successes (27 for the band rule at α = 0.05). ``split(...,
+min_calibration_successes=n)`` tops the calibration set up to ``n`` successes
+with successes drawn (seeded) from the training set, never taking more than
+half of the training successes; the move is recorded in
+:attr:`Split.moved_to_calibration`. Where even that cannot reach ``n``, the
+α that needs it is reported n/a.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from harness.data import RolloutSet
 
@@ -35,6 +45,7 @@ class Split:
     train: RolloutSet
     calibration: RolloutSet
     test: RolloutSet
+    moved_to_calibration: int = 0
 
 
 @dataclass(frozen=True)
@@ -78,8 +89,12 @@ class Protocol:
                 return f"{self.name} (sim-to-sim, cross-simulator)"
         return self.name
 
-    def split(self, rollouts: RolloutSet, seed: int) -> Split:
+    def split(self, rollouts: RolloutSet, seed: int, *, min_calibration_successes: int = 0) -> Split:
         """The train, calibration and test sets at ``seed``; errors name the protocol and the empty side."""
+        split = self._split(rollouts, seed)
+        return _top_up(split, min_calibration_successes, seed)
+
+    def _split(self, rollouts: RolloutSet, seed: int) -> Split:
         source = self._side(rollouts, self.source, "source")
         if self.kind == "in-domain":
             train, calibration, test = source.split(self.fractions, seed=seed)
@@ -106,3 +121,17 @@ class Protocol:
         if len(selected) == 0:
             raise ValueError(f"protocol {self.name!r}: no episode matches the {side} filters {filters}")
         return selected
+
+
+def _top_up(split: Split, wanted: int, seed: int) -> Split:
+    """Move training successes to calibration until it holds ``wanted`` successes, or half the training ones moved."""
+    missing = wanted - len(split.calibration.successes())
+    train_successes = split.train.successes()
+    movable = min(missing, len(train_successes) // 2)
+    if movable <= 0:
+        return split
+    ids = sorted(train_successes.episode_ids)
+    moved = set(ids[i] for i in np.random.default_rng(seed).permutation(len(ids))[:movable])
+    train = split.train.filter(lambda info: info.episode_id not in moved)
+    calibration = RolloutSet.concat(split.calibration, split.train.filter(lambda info: info.episode_id in moved))
+    return Split(train, calibration, split.test, movable)

@@ -17,8 +17,14 @@ from harness.eval.metrics import PROGRESS_POINTS
 
 #: The columns every row of :func:`cells_frame` has (besides ``ba@<progress>``).
 CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
-                "alpha", "auc", "tpr", "tnr", "balanced_accuracy", "detection_time", "window", "k", "metrics",
+                "alpha", "auc", "auc_per_step", "tpr", "tnr", "balanced_accuracy", "detection_time",
+                "test_successes", "quiet_successes", "window", "k", "metrics", "first_scored_step", "floor",
                 "score_per_step_us", "monitor_step_us", "fit_s")
+#: The alarm rules a cell reports, with the result key holding each one's per-α metrics. ``fcp`` is the
+#: headline rule (the band variant of functional CP), ``fcp-pointwise`` the paper's pointwise rule.
+RULES = {"fcp": "metrics", "fcp-pointwise": "metrics_pointwise", "native": "native"}
+RULE_NAMES = {"fcp": "functional CP (band)", "fcp-pointwise": "functional CP, pointwise (the paper's rule)",
+              "native": "native rule"}
 BA_COLUMNS = tuple(f"ba@{point}" for point in PROGRESS_POINTS)
 
 
@@ -37,7 +43,8 @@ def read_run(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict
 
 
 def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
-    """One row per ``ok`` cell, α and rule (``fcp``: the functional CP every detector gets; ``native``)."""
+    """One row per ``ok`` cell, α and rule (:data:`RULES`: the functional CP every detector gets, band and
+    pointwise, and the detector's ``native`` rule)."""
     rows = []
     for result in results:
         if result["status"] != "ok":
@@ -48,11 +55,16 @@ def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
                                                   "detector_id", "seed")}
         common |= {"window": resolved.get("window"), "k": resolved.get("k"),
                    "metrics": ",".join(metrics) if isinstance(metrics, (list, tuple)) else None,
+                   "first_scored_step": result.get("first_scored_step"), "floor": result.get("floor"),
                    **{name: result["timings"].get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s")}}
-        for rule, per_alpha in (("fcp", result["metrics"]), ("native", result.get("native", {}))):
-            for alpha, values in per_alpha.items():
+        for rule, key in RULES.items():
+            for alpha, values in result.get(key, {}).items():
                 curve = {f"ba@{point}": value for point, value in values["ba_vs_progress"].items()}
+                check = values.get("calibration", {})
+                successes = check.get("successes")
                 rows.append({**common, "rule": rule, "alpha": float(alpha), "auc": values.get("auc"),
+                             "auc_per_step": values.get("auc_per_step"), "test_successes": successes,
+                             "quiet_successes": round(check["tnr"] * successes) if successes else None,
                              **{name: values[name] for name in ("tpr", "tnr", "balanced_accuracy", "detection_time")},
                              **curve})
     return pd.DataFrame(rows, columns=[*CELL_COLUMNS, *BA_COLUMNS])

@@ -21,7 +21,7 @@ TRI_INFO_PREFIX = "tri-info"
 
 
 def one_row_per_cell(cells: pd.DataFrame) -> pd.DataFrame:
-    """One row per cell (its functional-CP rows; AUC and the cell's fields do not depend on α)."""
+    """One row per cell (its headline functional-CP rows; AUC and the cell's fields do not depend on α)."""
     return cells[cells["rule"] == "fcp"].drop_duplicates("cell")
 
 
@@ -91,13 +91,71 @@ def _setting(ood: pd.Series) -> pd.Series:
 
 
 def logreg_vs_gru_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Single-metric AUC of a logistic regression against the GRU pipeline, ID and OOD (the paper's layout)."""
+    """Single-metric AUC of a logistic regression against the GRU pipeline, ID and OOD, on both AUCs.
+
+    ``measure`` is ``max-pooled`` (each rollout's largest score, the leaderboard's AUC) or ``per-step`` (all
+    scored rollout-steps, the paper's metric for its LogReg figures), so the two models are compared on the
+    same metric, both ways.
+    """
     per_cell = one_row_per_cell(cells).dropna(subset=["metrics"])
     single = per_cell[~per_cell["metrics"].str.contains(",")]
     model = single["detector_id"].map(lambda d: "LogReg" if d == "logreg" else
                                       "GRU" if d.startswith(TRI_INFO_PREFIX) else None)
     single = single.assign(model=model, setting=_setting(single["ood"])).dropna(subset=["model"])
-    return _mean_std(single, ["metrics", "model", "setting"], "auc").rename(columns={"metrics": "metric"})
+    long = pd.concat([single.assign(measure="max-pooled"),
+                      single.assign(measure="per-step", auc=single["auc_per_step"])], ignore_index=True)
+    return _mean_std(long, ["metrics", "model", "measure", "setting"], "auc").rename(columns={"metrics": "metric"})
+
+
+def calibration_table(cells: pd.DataFrame, rule: str = "fcp") -> pd.DataFrame:
+    """The calibration check: TNR on test successes against the 1 − α the threshold promises, per cell group.
+
+    Per protocol, detector and α: the mean TNR over seeds, and the exact (Clopper–Pearson) 95% interval of
+    the TNR pooled over the seeds' test successes (a seed's test set is its own split, so the pool counts
+    each seed's successes once). ``short`` flags groups whose interval lies wholly below 1 − α.
+    """
+    from harness.eval import calibration_check
+
+    rows = cells[(cells["rule"] == rule) & cells["test_successes"].notna()]
+    out = []
+    for (protocol, detector, alpha), group in rows.groupby(["protocol_label", "detector", "alpha"], sort=True):
+        successes, quiet = int(group["test_successes"].sum()), int(group["quiet_successes"].sum())
+        check = calibration_check(np.r_[np.full(quiet, np.nan), np.zeros(successes - quiet)], np.zeros(successes),
+                                  float(alpha))
+        out.append({"protocol_label": protocol, "detector": detector, "alpha": alpha, "target_tnr": 1 - alpha,
+                    "tnr_mean": float(group["tnr"].mean()), "tnr_pooled": check.tnr, "tnr_low": check.low,
+                    "tnr_high": check.high, "test_successes": successes, "n": len(group), "short": check.short})
+    return pd.DataFrame(out, columns=["protocol_label", "detector", "alpha", "target_tnr", "tnr_mean", "tnr_pooled",
+                                      "tnr_low", "tnr_high", "test_successes", "n", "short"])
+
+
+def floor_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Each detector with a declared sanity floor against that floor, per protocol (mean AUC over seeds).
+
+    ``below_floor`` flags protocols where the detector's mean AUC is lower than its floor's. The floor is
+    found among the cells by detector id, run under the same protocol.
+    """
+    per_cell = one_row_per_cell(cells)
+    columns = ["protocol_label", "detector", "floor", "auc", "floor_auc", "gap", "n", "below_floor"]
+    declared = per_cell.dropna(subset=["floor"])
+    if declared.empty:
+        return pd.DataFrame(columns=columns)
+    means = per_cell.groupby(["protocol_label", "detector_id"])["auc"].agg(["mean", "count"])
+    out = []
+    for (protocol, detector, floor), group in declared.groupby(["protocol_label", "detector", "floor"]):
+        if (protocol, floor) not in means.index:
+            continue
+        auc, floor_auc = float(group["auc"].mean()), float(means.loc[(protocol, floor), "mean"])
+        out.append({"protocol_label": protocol, "detector": detector, "floor": floor, "auc": auc,
+                    "floor_auc": floor_auc, "gap": auc - floor_auc, "n": len(group), "below_floor": auc < floor_auc})
+    return pd.DataFrame(out, columns=columns)
+
+
+def scoring_start_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Per detector: the first step it scores (NaN, "no opinion", before), smallest and largest over its cells."""
+    per_cell = one_row_per_cell(cells)
+    grouped = per_cell.groupby("detector")["first_scored_step"]
+    return grouped.agg(first_scored_step="min", latest_first_scored_step="max").reset_index()
 
 
 def metric_group(metrics: str) -> str:

@@ -9,6 +9,7 @@ from harness.info.metrics import METRICS, SPECS
 from harness.plugins import PluginSpec, hookimpl
 
 _INFO = "plugins.detectors.info:TriInfoDetector"
+_LOGREG = "plugins.detectors.logreg:LogRegDetector"
 _FIELDS = ("state_emb", "action_emb")
 _DEPS = ("torch", "numba")
 
@@ -16,12 +17,14 @@ _DEPS = ("torch", "numba")
 @hookimpl
 def failbench_register_detectors() -> list[PluginSpec]:
     specs = [
-        PluginSpec("tri-info", _INFO, requires=_FIELDS, dependencies=_DEPS,
+        PluginSpec("tri-info", _INFO, requires=_FIELDS, dependencies=_DEPS, floor="tri-info-summary",
                    summary="Tri-Info: H(A), I(A;A'), I(S,S';A) on a VAE projection, one GRU each, mean fusion"),
         PluginSpec("tri-info-8", _INFO, requires=_FIELDS, dependencies=_DEPS, defaults={"metrics": METRICS},
                    summary="all eight information metrics, one GRU each, mean fusion"),
-        PluginSpec("logreg", "plugins.detectors.logreg:LogRegDetector", requires=_FIELDS, dependencies=_DEPS,
+        PluginSpec("logreg", _LOGREG, requires=_FIELDS, dependencies=_DEPS,
                    summary="memoryless logistic regression on per-step metrics (default: the triplet)"),
+        PluginSpec("tri-info-summary", _LOGREG, requires=_FIELDS, dependencies=_DEPS, defaults={"summary": True},
+                   summary="tri-info's floor: logistic regression on a running mean/min/max/std of its signals"),
     ]
     specs += [PluginSpec(f"info:{metric}", _INFO, requires=_FIELDS, dependencies=_DEPS,
                          defaults={"metrics": (metric,)}, summary=f"{SPECS[metric].quantity} alone, one GRU")

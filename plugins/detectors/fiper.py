@@ -7,7 +7,8 @@ No FIPER code is public; the definition follows baselines.md §11, from the pape
   prediction error;
 * ACE: the action-chunk entropy of the call's sampled chunks (:mod:`harness.info.chunks`);
 * each indicator is averaged over the last ``window`` calls and held through a
-  call's steps;
+  call's steps; before the first full window of calls it is NaN (no opinion
+  yet, as for every windowed detector);
 * native rule (:meth:`FiperDetector.calibrate_native`): each windowed
   indicator gets a one-sided functional CP band fitted on the calibration
   successes, and a rollout alarms at the first step where *both* exceed their bands.
@@ -33,11 +34,12 @@ from harness.info import chunks
 
 
 def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
-    """Mean of the last ``window`` values at each position (fewer at the start)."""
+    """Mean of the last ``window`` values at each position; NaN until ``window`` values exist."""
     totals = np.cumsum(np.concatenate([[0.0], values]))
     ends = np.arange(1, len(values) + 1)
     starts = np.maximum(ends - window, 0)
-    return (totals[ends] - totals[starts]) / (ends - starts)
+    means = (totals[ends] - totals[starts]) / (ends - starts)
+    return np.where(ends >= window, means, np.nan)
 
 
 class FiperDetector(Detector):
@@ -84,6 +86,9 @@ class FiperDetector(Detector):
                                               batch_size=self.batch_size, learning_rate=self.learning_rate)
         self.rnd_.fit(np.vstack([r.state_emb for r in successes]), seed=seed)
         pooled = np.vstack([self._indicators(r) for r in successes])
+        pooled = pooled[np.isfinite(pooled).all(axis=1)]
+        if len(pooled) == 0:
+            raise ValueError(f"no training success is long enough for a full window of {self.window} calls")
         std = pooled.std(axis=0)
         self.stats_ = (pooled.mean(axis=0), np.where(std > 0, std, 1.0))
         return self

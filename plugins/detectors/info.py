@@ -20,30 +20,39 @@ from harness.info import TRIPLET
 class TriInfoDetector(SignalFusionDetector):
     """The paper's detector. Parameters:
 
-    * signals: ``metrics`` (default the triplet), ``window`` W, ``k``;
+    * signals: ``metrics`` (default the triplet), ``window`` W, ``k``, ``warmup`` (``"full"``: scored from
+      the first full window t = W − 1, NaN before, as the paper defines the metrics; ``"grow"``: a growing
+      window from t = k + 1, outside the paper, see :mod:`harness.info.windows`);
     * projection: ``projection`` (``"vae"``, ``"pca"``, ``"none"``), ``latent_dim``, ``vae_epochs``,
-      ``state_fields`` (state VAE modalities), ``unseen_policy`` (see :mod:`harness.detect.signals`);
-    * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs``, ``batch_size``,
-      ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction`` (early stopping when > 0);
+      ``state_fields`` (state VAE modalities), ``unseen_source`` (see :mod:`harness.detect.signals`);
+    * scaling: ``scaling`` (``"robust"`` median/IQR or ``"standard"`` z-score) and ``clip`` (bound on |z|),
+      see :class:`~harness.info.MetricScaler`;
+    * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs`` (at most), ``batch_size``,
+      ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience`` (early
+      stopping, on by default; ``validation_fraction=0`` turns it off);
     * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
     """
 
     requires = ("state_emb", "action_emb")
 
-    def __init__(self, metrics: Sequence[str] = TRIPLET, window: int = 30, k: int = 5, projection: str = "vae",
-                 latent_dim: int = 7, vae_epochs: int = 30, state_fields: Sequence[str] = ("state_emb",),
-                 unseen_policy: str = "error", hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
+    def __init__(self, metrics: Sequence[str] = TRIPLET, window: int = 30, k: int = 5, warmup: str = "full",
+                 projection: str = "vae", latent_dim: int = 7, vae_epochs: int = 30,
+                 state_fields: Sequence[str] = ("state_emb",), unseen_source: str = "error", scaling: str = "robust",
+                 clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.0, fuse: Sequence[str] | None = None,
+                 validation_fraction: float = 0.2, patience: int = 10, fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window
         self.k = k
+        self.warmup = warmup
         self.projection = projection
         self.latent_dim = latent_dim
         self.vae_epochs = vae_epochs
         self.state_fields = tuple(state_fields)
-        self.unseen_policy = unseen_policy
+        self.unseen_source = unseen_source
+        self.scaling = scaling
+        self.clip = clip
         self.hidden_size = hidden_size
         self.epochs = epochs
         self.batch_size = batch_size
@@ -51,6 +60,7 @@ class TriInfoDetector(SignalFusionDetector):
         self.weight_decay = weight_decay
         self.dropout = dropout
         self.validation_fraction = validation_fraction
+        self.patience = patience
         self.fuse = None if fuse is None else tuple(fuse)
         self.diagnosis_threshold = diagnosis_threshold
         InfoSignals.of(self)  # validates metrics, window and k now
@@ -65,11 +75,12 @@ class TriInfoDetector(SignalFusionDetector):
     def _signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
         return self.signals_.compute(rollouts)
 
-    def _signal_stream(self, policy: str) -> Any:
-        return self.signals_.stream(policy)
+    def _signal_stream(self, source: str | None) -> Any:
+        return self.signals_.stream(source)
 
-    def signal_policies(self) -> list[str]:
-        return sorted(self.signals_.projections)
+    def fit_notes(self) -> dict[str, str]:
+        """How each source's projection came about (see :meth:`harness.detect.signals.InfoSignals.routes`)."""
+        return self.signals_.routes() if hasattr(self, "signals_") else {}
 
     def _signal_state(self) -> dict[str, Any]:
         return self.signals_.to_state()

@@ -20,7 +20,13 @@ from harness.contracts import StepRecord
 from harness.data import RolloutSet
 from harness.detect.fixed_signals import FixedSignalDetector
 from harness.info import chunks
-from harness.info.actions import ACTION_SCORES, action_score_function, windowed_action_score
+from harness.info.actions import (
+    ACTION_SCORES,
+    action_score_function,
+    first_action_score_step,
+    windowed_action_score,
+)
+from harness.info.windows import check_warmup
 from harness.info.chunks import (
     SAMPLES_HINT,
     ChunkStream,
@@ -34,43 +40,51 @@ from harness.info.chunks import (
 class ActionScoreDetector(FixedSignalDetector):
     """One action-continuity score (``signal``: var, knn, cos or grad) over a window of ``window`` steps.
 
-    ``k`` is the neighbour count of ``knn``. GRU parameters as in
-    :class:`~plugins.detectors.info.TriInfoDetector`.
+    ``k`` is the neighbour count of ``knn``; ``warmup`` as for Tri-Info (``"full"``: scored from the first
+    full window, t = W − 1). Scaling and GRU parameters as in :class:`~plugins.detectors.info.TriInfoDetector`.
     """
 
     requires = ("action_emb",)
 
-    def __init__(self, signal: str = "var", window: int = 30, k: int = 5, hidden_size: int = 256, epochs: int = 50,
+    def __init__(self, signal: str = "var", window: int = 30, k: int = 5, warmup: str = "full",
+                 scaling: str = "robust", clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50,
                  batch_size: int = 16, learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.0, fuse: Sequence[str] | None = None,
+                 validation_fraction: float = 0.2, patience: int = 10, fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         _, minimum = action_score_function(signal, k)
         if window < minimum:
             raise ValueError(f"{signal} needs a window of at least {minimum} steps, got {window}")
+        check_warmup(warmup)
 
     @property
     def signal_names(self) -> tuple[str, ...]:
         return (self.signal,)
 
     def _signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        return [windowed_action_score(self.signal, r.action_emb, self.window, self.k)[:, None] for r in rollouts]
+        return [windowed_action_score(self.signal, r.action_emb, self.window, self.k, self.warmup)[:, None]
+                for r in rollouts]
 
-    def _signal_stream(self, policy: str) -> Any:
-        return _ActionScoreStream(self.signal, self.window, self.k)
+    def _signal_stream(self, source: str | None) -> Any:
+        self.monitored_exec_horizon(source)  # validates the source
+        return _ActionScoreStream(self.signal, self.window, self.k, self.warmup)
 
 
 class _ActionScoreStream:
-    def __init__(self, signal: str, window: int, k: int) -> None:
-        self._score, self._minimum = action_score_function(signal, k)
+    def __init__(self, signal: str, window: int, k: int, warmup: str) -> None:
+        self._score, _ = action_score_function(signal, k)
+        self._first = first_action_score_step(signal, window, k, warmup)
         self._window: deque[np.ndarray] = deque(maxlen=window)
+        self._count = 0
 
     def reset(self) -> None:
         self._window.clear()
+        self._count = 0
 
     def update(self, record: StepRecord, extra: dict[str, np.ndarray]) -> np.ndarray:
         self._window.append(np.asarray(record.action_emb, dtype=np.float64))
-        if len(self._window) < self._minimum:
+        self._count += 1
+        if self._count <= self._first:
             return np.array([np.nan])
         return np.array([self._score(np.stack(self._window))])
 
@@ -87,10 +101,10 @@ class ChunkScoreDetector(FixedSignalDetector):
     field_hints: ClassVar[dict[str, str]] = {"sampled_chunks": SAMPLES_HINT}
 
     def __init__(self, signal: str = "stac", gamma: str | float = "median", drop_gripper: bool = False,
-                 gripper_dims: Sequence[int] = (-1,), hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
-                 learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.0, fuse: Sequence[str] | None = None,
-                 diagnosis_threshold: float = 2.0) -> None:
+                 gripper_dims: Sequence[int] = (-1,), scaling: str = "robust", clip: float | None = 5.0,
+                 hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
+                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.2,
+                 patience: int = 10, fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         check_chunk_signal(signal)
 
@@ -113,8 +127,8 @@ class ChunkScoreDetector(FixedSignalDetector):
             out.append(chunks.per_step(values, rollout.length, rollout.exec_horizon, hold=True)[:, None])
         return out
 
-    def _signal_stream(self, policy: str) -> Any:
-        return _HeldChunkScore(ChunkStream(self._per_call, self.exec_horizons_[policy]))
+    def _signal_stream(self, source: str | None) -> Any:
+        return _HeldChunkScore(ChunkStream(self._per_call, self.monitored_exec_horizon(source)))
 
 
 class _HeldChunkScore:

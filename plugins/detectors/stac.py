@@ -22,7 +22,8 @@ import numpy as np
 from harness.contracts import Detector, StepRecord
 from harness.data import RolloutSet
 from harness.detect.native import QuantileRule
-from harness.detect.pipeline import monitored_policy
+from harness.detect.fixed_signals import training_sources
+from harness.detect.pipeline import resolve_source
 from harness.info import chunks
 
 
@@ -31,8 +32,8 @@ class StacDetector(Detector):
 
     ``gamma`` is the RBF bandwidth rule (``"median"``, ``"inverse_dim"`` or a
     number); ``drop_gripper`` leaves ``gripper_dims`` out of the distance
-    (MMD variant). Learned: ``exec_horizons_`` (per training policy, for the
-    monitor) and, after :meth:`calibrate_native`, ``native_rule_``.
+    (MMD variant). Learned: ``sources_`` (per training source, its policy name and
+    call period, for the monitor) and, after :meth:`calibrate_native`, ``native_rule_``.
     """
 
     requires = ("sampled_chunks",)
@@ -58,7 +59,7 @@ class StacDetector(Detector):
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
         """Training-free: only checks the rollouts and remembers each policy's call period."""
         self._check_rollouts(train)
-        self.exec_horizons_ = {info.policy: info.exec_horizon for info in train.infos}
+        self.sources_ = training_sources(train)
         return self
 
     def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
@@ -78,11 +79,11 @@ class StacDetector(Detector):
             raise ValueError("call calibrate_native(calibration rollouts) before native_alarm_steps()")
         return [self.native_rule_.alarm_step(curve) for curve in self.score(rollouts)]
 
-    def monitor(self, *, policy: str | None = None) -> _CumulativeStacMonitor:
-        """A streaming monitor of the cumulative score for one training policy's call period."""
+    def monitor(self, *, source: str | None = None) -> _CumulativeStacMonitor:
+        """A streaming monitor of the cumulative score for one training policy's call period (``source``: its name)."""
         self._check_fitted()
-        policy = monitored_policy(policy, sorted(self.exec_horizons_))
-        return _CumulativeStacMonitor(chunks.ChunkStream(self._per_call, self.exec_horizons_[policy]))
+        served = resolve_source(source, {s: name for s, (name, _) in self.sources_.items()})
+        return _CumulativeStacMonitor(chunks.ChunkStream(self._per_call, self.sources_[served][1]))
 
 
 class _CumulativeStacMonitor:

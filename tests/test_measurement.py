@@ -1,0 +1,160 @@
+"""G1's measurement rules: NaN means no opinion, calibrated alarms are checked, scaling is robust, sources are fingerprinted."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.data import RolloutSet
+from harness.data.synthetic import make_synthetic_rollouts
+from harness.detect.conformal import FunctionalCP
+from harness.eval import (
+    auc_max_pooled,
+    auc_per_step,
+    calibration_check,
+    evaluate,
+    first_scored_progress,
+    first_scored_step,
+    max_pooled,
+    unscored_count,
+)
+from harness.info import MetricScaler
+from harness.protocols.splits import Protocol
+from plugins.detectors.info import TriInfoDetector
+from plugins.detectors.logreg import running_summary
+
+
+def _warm_successes(rng, n, warmup=10, length=50):
+    """Success score curves that are NaN (unscored) for their first ``warmup`` steps, then a random walk."""
+    return [np.r_[np.full(warmup, np.nan), rng.normal() + np.cumsum(rng.normal(scale=0.2, size=length - warmup))]
+            for _ in range(n)]
+
+
+@pytest.mark.parametrize("method", ["pointwise", "band"])
+def test_unscored_steps_take_no_part_in_calibration_and_never_alarm(method):
+    rng = np.random.default_rng(0)
+    curves = _warm_successes(rng, 40)
+    cp = FunctionalCP(alpha=0.2, method=method).fit(curves)
+    assert np.isfinite(cp.threshold_).all()
+    # the same curves with garbage in the unscored steps give the same threshold where they are scored
+    garbage = [np.r_[np.full(10, 1e6), c[10:]] for c in curves]
+    later = np.linspace(11 / 49, 1, 20)
+    np.testing.assert_allclose(FunctionalCP(alpha=0.2, method=method).fit(
+        [np.r_[np.full(10, np.nan), g[10:]] for g in garbage]).threshold(later), cp.threshold(later))
+    assert cp.alarm_step(np.full(50, np.nan)) is None
+    assert cp.alarm_step(np.r_[np.full(10, np.nan), np.full(40, 1e6)]) == 10
+    # all-NaN successes say nothing: they are left out rather than counted
+    with pytest.raises(ValueError, match="with a scored step"):
+        FunctionalCP(alpha=0.2, method=method).fit([np.full(50, np.nan)] * 40)
+
+
+def test_band_bounds_trajectory_false_alarms_with_unscored_warm_up():
+    rng = np.random.default_rng(3)
+    alpha, repetitions, alarms = 0.1, 600, 0
+    for repetition in range(repetitions):
+        cp = FunctionalCP(alpha=alpha, seed=repetition).fit(_warm_successes(rng, 40))
+        alarms += cp.alarm_step(_warm_successes(rng, 1)[0]) is not None
+    assert alarms / repetitions <= alpha + 3.5 * np.sqrt(alpha * (1 - alpha) / repetitions)
+
+
+def test_band_modulation_floor_keeps_a_constant_stretch_from_alarming():
+    """Successes identical over a stretch: an unfloored σ ≈ 1e-8 would alarm on a rounding difference there."""
+    rng = np.random.default_rng(1)
+    curves = [np.r_[np.zeros(20), rng.normal(size=30)] for _ in range(40)]
+    new = np.r_[np.full(20, 1e-6), rng.normal(size=30) * 0.1]
+    assert FunctionalCP(alpha=0.1).fit(curves).alarm_step(new) is None
+    assert FunctionalCP(alpha=0.1, modulation_floor=0.0).fit(curves).alarm_step(new) is not None
+
+
+def test_pooling_skips_unscored_steps_and_ranks_unscored_rollouts_lowest():
+    scores = [np.array([np.nan, 0.2, 0.9]), np.array([np.nan, np.nan, np.nan]), np.array([np.nan, 0.1, 0.3])]
+    pooled = max_pooled(scores)
+    assert pooled[0] == 0.9 and pooled[2] == 0.3 and pooled[1] < 0.3
+    assert unscored_count(scores) == 1
+    assert first_scored_step(scores) == 1 and first_scored_progress(scores) == 0.5
+    assert auc_max_pooled(scores, np.array([1, 0, 0])) == 1.0
+    # per-step AUC: the scored steps 0.2, 0.9 (failure) against 0.1, 0.3 (success): 3 of 4 pairs ordered
+    assert auc_per_step(scores, np.array([1, 0, 0])) == pytest.approx(0.75)
+
+
+def test_calibration_check_is_the_exact_binomial_interval():
+    alarm_progress = np.r_[np.full(18, np.nan), 0.5, 0.7]  # 18 of 20 successes quiet
+    check = calibration_check(alarm_progress, np.zeros(20), alpha=0.1)
+    assert check.tnr == 0.9 and check.successes == 20
+    assert check.low == pytest.approx(0.6830, abs=1e-4) and check.high == pytest.approx(0.9877, abs=1e-4)
+    assert not check.short
+    loud = calibration_check(np.r_[np.full(10, np.nan), np.full(20, 0.5)], np.zeros(30), alpha=0.1)
+    assert loud.short and loud.high < 0.9
+
+
+def test_evaluate_reports_calibration_and_starts_the_ba_curve_where_the_detector_speaks():
+    rng = np.random.default_rng(2)
+    cp = FunctionalCP(alpha=0.2).fit(_warm_successes(rng, 30, warmup=25))
+    test = _warm_successes(rng, 10, warmup=25) + [np.r_[np.full(25, np.nan), np.full(25, 50.0)]] * 5
+    result = evaluate(test, np.r_[np.zeros(10), np.ones(5)], cp).as_dict()
+    curve = result["ba_vs_progress"]
+    assert np.isnan(curve["0.1"]) and np.isnan(curve["0.5"]) and np.isfinite(curve["0.6"])
+    assert result["calibration"]["successes"] == 10 and result["auc"] == 1.0 and result["unscored"] == 0
+
+
+def test_robust_scaling_ignores_outliers_clips_them_and_keeps_nan():
+    rng = np.random.default_rng(0)
+    normal = [rng.normal(size=(50, 2)) for _ in range(20)]
+    frozen = [np.full((50, 2), -160.0) for _ in range(2)]  # H ≈ d·log(1e-10) of frozen windows
+    robust = MetricScaler().fit(normal + frozen)
+    clean = MetricScaler().fit(normal)
+    # 9% outliers move the median by a quantile step and the IQR a little; they move the mean by 14
+    np.testing.assert_allclose(robust.center_, clean.center_, atol=0.2)
+    np.testing.assert_allclose(robust.scale_, clean.scale_, rtol=0.2)
+    standard = MetricScaler("standard", None).fit(normal + frozen)
+    assert (standard.center_ < -10).all() and standard.scale_.min() > 10 * robust.scale_.max()
+    z = robust.transform(np.array([[np.nan, 0.0], [-160.0, 1e9]]))
+    assert np.isnan(z[0, 0]) and z[1, 0] == -5.0 and z[1, 1] == 5.0
+    again = MetricScaler.from_state(robust.to_state())
+    np.testing.assert_array_equal(again.transform(normal[0]), robust.transform(normal[0]))
+    with pytest.raises(ValueError, match="scaling must be one of"):
+        MetricScaler("minmax")
+
+
+def test_running_summary_is_causal_over_scored_steps():
+    values = np.array([[np.nan], [1.0], [3.0], [2.0]])
+    out = running_summary(values)
+    assert np.isnan(out[0]).all()
+    np.testing.assert_allclose(out[1:], [[1, 1, 1, 0], [2, 1, 3, 1], [2, 1, 3, np.sqrt(2 / 3)]])
+
+
+def test_split_tops_calibration_up_with_training_successes():
+    rollouts = make_synthetic_rollouts(100, seed=0, failure_rate=0.6, length=(10, 12), id_prefix="s")
+    protocol = Protocol("id", "in-domain")
+    plain = protocol.split(rollouts, seed=0)
+    topped = protocol.split(rollouts, seed=0, min_calibration_successes=15)
+    assert len(plain.calibration.successes()) == 8 and len(topped.calibration.successes()) == 15
+    assert topped.moved_to_calibration == 7 and len(topped.train.successes()) == 24 - 7
+    assert topped.test.episode_ids == plain.test.episode_ids
+    ids = [set(part.episode_ids) for part in (topped.train, topped.calibration, topped.test)]
+    assert not (ids[0] & ids[1]) and not (ids[1] & ids[2]) and sum(map(len, ids)) == 100
+    capped = protocol.split(rollouts, seed=0, min_calibration_successes=100)  # never more than half of train's
+    assert capped.moved_to_calibration == 12 and len(capped.train.successes()) == 12
+
+
+def _with_checkpoint(rollouts: RolloutSet, sha: str) -> RolloutSet:
+    return RolloutSet(r.replace(meta={"policy_id": "lerobot-act", "checkpoint_sha256": sha}) for r in rollouts)
+
+
+def test_projections_are_keyed_by_the_checkpoint_not_the_display_name():
+    first = _with_checkpoint(make_synthetic_rollouts(12, seed=0, policy="act", id_prefix="a"), "aaa")
+    second = _with_checkpoint(make_synthetic_rollouts(12, seed=1, policy="act", id_prefix="b"), "bbb")
+    assert first.infos[0].source != second.infos[0].source and first.infos[0].source.startswith("act@")
+    detector = TriInfoDetector(projection="pca", hidden_size=4, epochs=1).fit(first + second)
+    assert len(detector.signals_.projections) == 2
+    assert set(detector.fit_notes().values()) == {"fitted on the training rollouts"}
+    with pytest.raises(ValueError, match="names several sources"):
+        detector.monitor(source="act")
+    assert detector.monitor(source=first.infos[0].source) is not None
+    unseen = _with_checkpoint(make_synthetic_rollouts(6, seed=2, policy="act", id_prefix="c"), "ccc")
+    with pytest.raises(ValueError, match="no projection was trained for source"):
+        detector.score(unseen)
+    for route, expected in (("fit", "refitted on its own"), ("transfer", "transferred from act@")):
+        other = TriInfoDetector(projection="pca", hidden_size=4, epochs=1, unseen_source=route).fit(first)
+        assert all(np.isfinite(s[29:]).all() for s in other.score(unseen))
+        assert other.fit_notes()[unseen.infos[0].source].startswith(expected)

@@ -33,6 +33,9 @@ ENV = "pybullet:pick_cube"
 TINY_ACT = {"dim_model": 64, "dim_feedforward": 256, "n_heads": 4, "n_encoder_layers": 2, "n_decoder_layers": 1,
             "chunk_size": 10, "n_action_steps": 5}
 DEMOS, TRAIN_STEPS = 20, 600
+#: Episodes run to the task's step limit, success at any step (``--full-length``): every rollout has the same
+#: length, so none is cut before the windowed detectors' first full window (t = W − 1) and length leaks no label.
+FULL_LENGTH = {"terminate_on_success": False}
 INJECTIONS = ("none", "freeze", "drift:magnitude=0.3", "drop")
 #: (policy key, episodes per injection mode, injection modes): about 60% and 35% success for the scripted
 #: expert with action noise 0.1 and 0.2; the tiny ACT is undertrained at this budget and fails every episode
@@ -121,6 +124,7 @@ def run_demo(out: str | Path, *, seed: int = 0, progress: StageProgress = _quiet
     for key, episodes, modes in COLLECTIONS:
         policy = policies[key]
         collected[policy.name] = collect(ENV, policy, store, episodes=episodes, inject=modes, seed=seed, workers=2,
+                                         env_options=FULL_LENGTH,
                                          progress=lambda p, key=key: progress(f"collect {key}", p.done, p.total))
     round_trip_ok = _lerobot_round_trip(store, policies["act"].name, out / "lerobot")
     matrix_path = out / "matrix.toml"

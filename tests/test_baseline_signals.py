@@ -85,9 +85,11 @@ def test_action_scores_match_the_papers_formulas(name):
     actions = rng.normal(size=(25, 3))
     actions[12] = 0.0  # a zero vector: cosine similarity 0 by convention
     w, k = 8, 3
-    values = windowed_action_score(name, actions, window=w, k=k)
+    values = windowed_action_score(name, actions, window=w, k=k, warmup="grow")
     minimum = k + 1 if name == "knn" else 2
     assert np.isnan(values[:minimum - 1]).all() and np.isfinite(values[minimum - 1:]).all()
+    full = windowed_action_score(name, actions, window=w, k=k)  # the default: from the first full window
+    assert np.isnan(full[:w - 1]).all() and np.array_equal(full[w - 1:], values[w - 1:])
     for t in range(minimum - 1, len(actions)):
         a = _window(actions, t, w)
         n = len(a)

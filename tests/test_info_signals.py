@@ -56,7 +56,9 @@ def test_projections_give_latent_dim_features(rollouts, kind):
     assert (states.shape[1], actions.shape[1]) == expected
     assert states.dtype == actions.dtype == np.float64 and len(states) == rollouts[0].length
     values = rolloutset_metrics(rollouts[:2], projection=projection, cache=SignalCache(None))
-    assert np.isfinite(values[0][6:]).all()
+    assert np.isnan(values[0][:29]).all() and np.isfinite(values[0][29:]).all()  # scored from the first full window
+    grown = rolloutset_metrics(rollouts[:2], projection=projection, cache=SignalCache(None), warmup="grow")
+    assert np.isfinite(grown[0][6:]).all() and np.array_equal(grown[0][29:], values[0][29:])
 
 
 def test_vae_trains_deterministically_and_round_trips(rollouts, tmp_path):
@@ -88,15 +90,21 @@ def test_vae_errors(rollouts):
         make_projection("umap")
 
 
-def test_scaler_uses_training_statistics_and_neutralises_warm_up(rollouts):
+@pytest.mark.parametrize("scaling", ["robust", "standard"])
+def test_scaler_uses_training_statistics_of_scored_steps_and_keeps_warm_up_nan(rollouts, scaling):
     train = rolloutset_metrics(rollouts, cache=SignalCache(None))
-    scaler = MetricScaler().fit(train)
+    scaler = MetricScaler(scaling, clip=None).fit(train)
     z = np.vstack([scaler.transform(v) for v in train])
     valid = np.vstack(train)
     valid_rows = np.isfinite(valid).all(axis=1)
-    np.testing.assert_allclose(z[valid_rows].mean(axis=0), 0, atol=1e-9)
-    np.testing.assert_allclose(z[valid_rows].std(axis=0), 1, atol=1e-9)
-    assert (z[~valid_rows] == 0).all()
+    if scaling == "standard":
+        np.testing.assert_allclose(z[valid_rows].mean(axis=0), 0, atol=1e-9)
+        np.testing.assert_allclose(z[valid_rows].std(axis=0), 1, atol=1e-9)
+    else:
+        low, median, high = np.percentile(z[valid_rows], [25, 50, 75], axis=0)
+        np.testing.assert_allclose(median, 0, atol=1e-9)
+        np.testing.assert_allclose(high - low, 1, atol=1e-9)
+    assert np.isnan(z[~valid_rows]).all()
     with pytest.raises(NotFittedError):
         MetricScaler().transform(train[0])
 

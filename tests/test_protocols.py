@@ -284,12 +284,16 @@ def test_an_alpha_the_calibration_set_cannot_support_is_na_not_an_error():
     from harness.data import NotApplicableError
     from harness.protocols.cells import calibrate_alphas
 
-    curves = [np.linspace(0, 1, 20) + i / 100 for i in range(10)]  # 10 successes: α = 0.05 needs 19
+    curves = [np.linspace(0, 1, 20) + i / 100 for i in range(10)]  # 10 successes: the band needs 27 / 13 / 6
     thresholds, not_applicable = calibrate_alphas(curves, (0.05, 0.1, 0.2))
-    assert sorted(thresholds) == [0.1, 0.2] and list(not_applicable) == ["0.05"]
-    assert "needs at least 19 successful calibration rollouts; got 10" in not_applicable["0.05"]
-    with pytest.raises(NotApplicableError, match="needs at least 19"):
+    assert sorted(thresholds) == [0.2] and list(not_applicable) == ["0.05", "0.1"]
+    assert "i.e. 27 successes with a scored step; got 10" in not_applicable["0.05"]
+    with pytest.raises(NotApplicableError, match="i.e. 27 successes"):
         calibrate_alphas(curves, (0.05,))
+    # the pointwise rule needs 19 and 9: it supports α = 0.1 too, and a rule with no α left is not the cell's n/a
+    pointwise, not_pointwise = calibrate_alphas(curves, (0.05, 0.1, 0.2), "pointwise")
+    assert sorted(pointwise) == [0.1, 0.2] and "needs at least 19" in not_pointwise["0.05"]
+    assert calibrate_alphas(curves, (0.05,), "pointwise") == ({}, {"0.05": not_pointwise["0.05"]})
 
 
 def test_a_native_rule_that_cannot_calibrate_an_alpha_leaves_only_that_alpha_out():

@@ -105,11 +105,14 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     for (detector, protocol), group in expected.groupby(["detector", "protocol_label"]):
         assert auc.loc[(detector, protocol), "auc_mean"] == pytest.approx(group["auc"].mean())
         assert auc.loc[(detector, protocol), "n"] == 2
-    assert len(auc) == 5 * 3 - 1  # stac does not apply to the scripted expert: it samples no chunks
+    # stac does not apply to the scripted expert (it samples no chunks), and its successes end at success,
+    # before tri-info at W = 20 can speak (its first scored step is t = 19)
+    assert len(auc) == 5 * 3 - 2
     status = report.tables["status"]
-    na = status[status["status"] == "n/a"]
-    assert set(zip(na["protocol"], na["detector"])) == {("pybullet-scripted", "stac")}
-    assert na["reason"].str.contains("sampled_chunks").all()
+    na = status[status["status"] == "n/a"].set_index(["protocol", "detector"])
+    assert set(na.index) == {("pybullet-scripted", "stac"), ("pybullet-scripted", "tri-info[window=20]")}
+    assert na.loc[("pybullet-scripted", "stac"), "reason"].str.contains("sampled_chunks").all()
+    assert na.loc[("pybullet-scripted", "tri-info[window=20]"), "reason"].str.contains("have no scored step").all()
 
     window = report.tables["sensitivity_window"]
     assert set(window["window"]) == {10, 20} and set(window["detector_id"]) == {"tri-info"}
@@ -120,7 +123,7 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
                                                              ("GRU", "OOD")}
     assert set(report.tables["ablation"]["group"]) == {"triplet", "single"}
     alpha = report.tables["alpha"]
-    assert set(alpha["rule"]) == {"fcp", "native"} and set(alpha.loc[alpha["rule"] == "native", "detector"]) == {"stac"}
+    assert set(alpha["rule"]) == {"fcp", "fcp-pointwise", "native"} and set(alpha.loc[alpha["rule"] == "native", "detector"]) == {"stac"}
     assert set(report.tables["ba_curves"]["progress"]) == {round(p / 10, 1) for p in range(1, 11)}
 
     latency = report.tables["latency"].set_index(["detector_id", "window"])
@@ -158,7 +161,7 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     published = publish(run, out, name="tiny", notes=notes)
     board = json.loads((out / "leaderboard.json").read_text())
     assert board["name"] == "tiny" and board["version"] and len(board["config_hash"]) == 12 and board["date"]
-    assert len(board["tables"]["auc"]) == 14
+    assert len(board["tables"]["auc"]) == 13  # as in the report: stac and tri-info W = 20 n/a on pybullet-scripted
     markdown = (out / "README.md").read_text()
     assert "## AUC (mean ± std over seeds)" in markdown and "tri-info[window=10]" in markdown
     assert "α = 0.2" in markdown and "native rule" in markdown and "Cells not scored" in markdown

@@ -130,7 +130,9 @@ class FunctionalCP:
                                                *(progress_of(len(s)) for s in success_scores)]))
         curves = np.stack([np.interp(self.grid_, progress_of(len(s)), s) for s in success_scores]) \
             if success_scores else np.empty((0, len(self.grid_)))
-        curves = curves[np.isfinite(curves).any(axis=1)]  # a success with no scored step says nothing
+        scored = np.isfinite(curves).any(axis=1)
+        curves = curves[scored]  # a success with no scored step says nothing
+        self.unscored_successes_ = int((~scored).sum())
         if self.method == "pointwise":
             self._fit_pointwise(curves)
         else:
@@ -143,7 +145,7 @@ class FunctionalCP:
         if rank > n:
             raise CalibrationSizeError(f"FunctionalCP(alpha={self.alpha}) needs at least "
                                        f"{minimum_calibration_size(self.alpha)} successful calibration rollouts "
-                                       f"with a scored step; got {n}")
+                                       f"with a scored step; got {n}{self._unscored_note()}")
         scored = np.isfinite(curves).sum(axis=0)
         ranks = np.array([conformal_rank(m, self.alpha) for m in range(n + 1)])[scored]
         ordered = np.sort(curves, axis=0)  # NaN sorts last, so the first `scored` rows are the scored values
@@ -161,7 +163,8 @@ class FunctionalCP:
             raise CalibrationSizeError(
                 f"FunctionalCP(alpha={self.alpha}, method='band') needs at least {needed} calibration curves after "
                 f"the {self.band_train_fraction:.0%} modulation split, i.e. "
-                f"{minimum_band_size(self.alpha, self.band_train_fraction)} successes with a scored step; got {n}")
+                f"{minimum_band_size(self.alpha, self.band_train_fraction)} successes with a scored step; got {n}"
+                f"{self._unscored_note()}")
         order = np.random.default_rng(self.seed).permutation(n)
         train, cal = curves[order[:n_train]], curves[order[n_train:]]
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -179,6 +182,12 @@ class FunctionalCP:
         nonconformity = np.nanmax((cal - self.mean_) / self.modulation_, axis=1)
         self.width_ = float(np.sort(nonconformity)[conformal_rank(n_cal, self.alpha) - 1])
         self.threshold_ = self.mean_ + self.width_ * self.modulation_
+
+    def _unscored_note(self) -> str:
+        if not self.unscored_successes_:
+            return ""
+        return (f" ({self.unscored_successes_} more have no scored step: they end before the detector's first "
+                f"scored step)")
 
     def to_state(self) -> dict[str, object]:
         learned = {name: np.asarray(getattr(self, name)).tolist() for name in

@@ -38,7 +38,7 @@ class StepResult:
     z-normalised value (what :meth:`Detector.score` returns and the threshold
     applies to), ``threshold`` θ at this step's progress (NaN without
     calibration), ``alarm`` whether ``score > threshold`` now and ``alarmed``
-    whether it has alarmed at any step so far. ``signals`` (the z-normalised
+    whether it has alarmed at any step so far. ``signals`` (the scaled, unclipped
     signal values), ``mode`` (the diagnosed failure mode) and ``drivers`` (the
     signals beyond the diagnosis threshold) are computed when read, so a
     control loop that only checks ``alarm`` does not pay for the diagnosis.
@@ -134,9 +134,10 @@ class SignalFusionDetector(Detector):
         self.fusion_ = MeanFusion().fit(self.signal_names, self._probabilities(normalised))
         return self
 
-    def normalised_signals(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        """Signals scaled with training statistics (unscored steps stay NaN)."""
-        return [self.scaler_.transform(values) for values in self._signals(rollouts)]
+    def normalised_signals(self, rollouts: RolloutSet, *, clipped: bool = True) -> list[np.ndarray]:
+        """Signals scaled with training statistics (unscored steps stay NaN): what the GRUs read (``clipped``),
+        or unclipped, what the mode diagnosis reads."""
+        return [self.scaler_.transform(values, clipped=clipped) for values in self._signals(rollouts)]
 
     def _probabilities(self, normalised: list[np.ndarray]) -> list[np.ndarray]:
         per_signal = [self.grus_[name].predict_proba([z[:, q] for z in normalised])
@@ -167,7 +168,7 @@ class SignalFusionDetector(Detector):
         successes = calibration.successes().load()
         self.cp_ = FunctionalCP(alpha=alpha, method=method).fit(self.score(successes))
         self.diagnoser_ = ModeDiagnoser(threshold=self.diagnosis_threshold).fit(
-            self.signal_names, self.normalised_signals(successes))
+            self.signal_names, self.normalised_signals(successes, clipped=False))
         return self
 
     def diagnose(self, rollouts: RolloutSet) -> list[Diagnosis]:
@@ -176,7 +177,7 @@ class SignalFusionDetector(Detector):
             raise ValueError("call calibrate(calibration rollouts) before diagnose()")
         scores = self.score(rollouts)
         return [self.diagnoser_.diagnose_rollout(values, curve, self.cp_.alarm_step(curve))
-                for values, curve in zip(self.normalised_signals(rollouts), scores)]
+                for values, curve in zip(self.normalised_signals(rollouts, clipped=False), scores)]
 
     # -- persistence (see harness.detect.persistence) --------------------------------------------
     def _get_state(self) -> dict[str, Any]:
@@ -247,8 +248,8 @@ class SignalMonitor:
     def _advance(self, record: StepRecord, extra: dict[str, np.ndarray]) -> StepResult:
         detector = self._detector
         raw = self._stream.update(record, extra)
-        z = detector.scaler_.transform(raw)
-        probabilities = self._grus.step(z)
+        z = detector.scaler_.transform(raw, clipped=False)
+        probabilities = self._grus.step(detector.scaler_.transform(raw))
         p_fail = float(probabilities[self._columns].mean())
         score = (p_fail - self._mean) / self._std
         progress = min(self._t / (self.horizon - 1), 1.0) if self.horizon and self.horizon > 1 else None

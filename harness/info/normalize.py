@@ -27,6 +27,9 @@ class MetricScaler:
 
     ``clip`` (default 5) bounds |z|, so the same outliers reach the GRU as
     "very low" rather than as values 50 scale units out; ``None`` keeps them.
+    ``transform(values, clipped=False)`` gives the unclipped values, for
+    consumers that compare magnitudes (the mode diagnosis: a clip caps every
+    failure's deviation at one value, whatever its mode).
     A metric with zero training spread is divided by 1. Unscored steps stay
     NaN: what a consumer does with them is the consumer's rule (the GRU
     pipeline masks them, see :mod:`harness.detect.gru`).
@@ -53,12 +56,12 @@ class MetricScaler:
         self.scale_ = np.where(spread > 0, spread, 1.0)
         return self
 
-    def transform(self, values: np.ndarray) -> np.ndarray:
-        """Scaled values, NaN where the input is NaN."""
+    def transform(self, values: np.ndarray, *, clipped: bool = True) -> np.ndarray:
+        """Scaled values (clipped to ±``clip`` unless ``clipped=False``), NaN where the input is NaN."""
         if not hasattr(self, "center_"):
             raise NotFittedError("MetricScaler is not fitted yet: call fit(training metric arrays) first")
         z = (np.asarray(values, dtype=np.float64) - self.center_) / self.scale_
-        return z if self.clip is None else np.clip(z, -self.clip, self.clip)
+        return z if self.clip is None or not clipped else np.clip(z, -self.clip, self.clip)
 
     def to_state(self) -> dict[str, Any]:
         return {"scaling": self.scaling, "clip": self.clip, "center": self.center_.tolist(),

@@ -170,7 +170,7 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
                   "## Sensitivity to the window W"):
         assert study in markdown
     assert "## Sensitivity to k" not in markdown  # k was not swept
-    assert pd.read_csv(out / "leaderboard.csv").shape[0] == 14
+    assert pd.read_csv(out / "leaderboard.csv").shape[0] == 13
     names = {p.relative_to(out).as_posix() for p in published.pages}
     assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 3
 

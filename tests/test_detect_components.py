@@ -49,6 +49,14 @@ def test_early_stopping_keeps_the_best_epoch():
     assert len(gru.history_["loss"]) < 60 and gru.best_epoch_ == int(np.argmin(gru.history_["val_loss"]))
 
 
+def test_default_trains_every_epoch_on_every_rollout():
+    """Early stopping is off by default: all epochs run, no rollout is held out, the last epoch's weights stay."""
+    sequences, labels = _sequences(20)
+    gru = SignalGRU(hidden_size=8, epochs=7).fit(sequences, labels)
+    assert gru.validation_fraction == 0.0 and len(gru.history_["loss"]) == 7 and gru.history_["val_loss"] == []
+    assert gru.best_epoch_ == 6
+
+
 def test_stepper_equals_batch_and_state_round_trips():
     sequences, labels = _sequences(12)
     grus = [SignalGRU(hidden_size=16, epochs=3).fit(sequences, labels, seed=s) for s in range(2)]

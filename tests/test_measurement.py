@@ -158,3 +158,48 @@ def test_projections_are_keyed_by_the_checkpoint_not_the_display_name():
         other = TriInfoDetector(projection="pca", hidden_size=4, epochs=1, unseen_source=route).fit(first)
         assert all(np.isfinite(s[29:]).all() for s in other.score(unseen))
         assert other.fit_notes()[unseen.infos[0].source].startswith(expected)
+
+
+def test_paired_auc_gap_reads_the_interval_not_the_point():
+    """A clearly better detector is 'above'; a copy is 'indistinguishable' with a zero gap; the sign is paired."""
+    from harness.eval import paired_auc_gap
+
+    rng = np.random.default_rng(0)
+    groups_better, groups_same = [], []
+    for _ in range(3):
+        labels = np.r_[np.zeros(20), np.ones(20)]
+        informed = labels * 2.0 + rng.normal(size=40)
+        noise = rng.normal(size=40)
+        groups_better.append((informed, noise, labels))
+        groups_same.append((noise, noise.copy(), labels))
+    better = paired_auc_gap(groups_better)
+    assert better.verdict == "above" and better.low > 0 and better.rollouts == 120
+    assert paired_auc_gap([(b, a, y) for a, b, y in groups_better]).verdict == "below"
+    same = paired_auc_gap(groups_same)
+    assert same.gap == 0 and same.low == 0 and same.high == 0 and same.verdict == "indistinguishable"
+    assert paired_auc_gap([(np.ones(4), np.ones(4), np.zeros(4))]).verdict == "undefined"
+
+
+def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
+    """The floor table joins a detector's and its floor's test rollouts per seed, and flags only a real gap."""
+    import pandas as pd
+
+    from harness.report.tables import floor_table
+
+    rng = np.random.default_rng(1)
+    cells, rollouts = [], []
+    for seed in (0, 1):
+        labels = np.r_[np.zeros(25), np.ones(25)]
+        for detector, floor, strength in (("det", "det-floor", 0.0), ("det-floor", None, 3.0)):
+            cell = f"{detector}-{seed}"
+            cells.append({"rule": "fcp", "cell": cell, "protocol_label": "p", "detector": detector,
+                          "detector_id": detector, "seed": seed, "auc": 0.0, "floor": floor})
+            for index, label in enumerate(labels):
+                curve = np.r_[np.nan, strength * label + rng.normal(size=9), 99.0]  # the last step is cut off
+                rollouts.append({"cell": cell, "episode_id": f"e{index}", "label": int(label), "scores": curve,
+                                 "scored_length": 10})
+    table = floor_table(pd.DataFrame(cells), pd.DataFrame(rollouts))
+    assert len(table) == 1
+    row = table.iloc[0]
+    assert row["detector"] == "det" and row["floor"] == "det-floor" and row["n"] == 2 and row["rollouts"] == 100
+    assert row["gap_high"] < 0 and row["verdict"] == "below" and bool(row["below_floor"])

@@ -12,11 +12,16 @@ first full window) is fed as 0, takes no part in the loss, and its output is
 NaN; so the GRU starts from the same state for every rollout at its first
 scored step, and a rollout with no scored step takes no part in training.
 
-Adam, learning rate 1e-3, weight decay 1e-4, at most 50 epochs, with early
-stopping on a stratified validation split on by default
-(``validation_fraction=0.2``, ``patience=10``; the best epoch's weights are
-kept): the paper's 50 epochs were tuned on 3,290 trajectories, and on the
-100–300 of a typical protocol a fixed count either underfits or overfits.
+Adam, learning rate 1e-3, weight decay 1e-4, 50 epochs (the paper's) on
+every training rollout by default. Early stopping is an option
+(``validation_fraction > 0``: a stratified validation split, ``patience``
+epochs without improvement, the best epoch's weights kept). It is off by
+default because the rule that ties training to data size here is measured:
+on 75-rollout training sets (scripted-noisy PyBullet pick, 4 split seeds) a
+20% split leaves ~15 validation rollouts, whose loss picks an epoch by noise
+(best epochs 1–4 were common, i.e. a near-constant model) and costs a fifth of
+the training data; test AUC 0.669 with early stopping, 0.718 without, against
+the summary floor's 0.659. Turn it on from about a thousand training rollouts.
 
 Training runs in float32. Inference runs in float64 (a copy of the weights),
 batched or one step at a time (:class:`StackedGRUStepper`); the two agree to
@@ -95,7 +100,7 @@ class SignalGRU:
     """
 
     def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
-                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.2,
+                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
                  patience: int = 10) -> None:
         self.hidden_size = hidden_size
         self.epochs = epochs

@@ -22,6 +22,7 @@ from harness.eval.metrics import (
     PROGRESS_POINTS,
     AlarmStats,
     CalibrationCheck,
+    PairedGap,
     alarm_stats,
     auc_max_pooled,
     auc_per_step,
@@ -32,15 +33,16 @@ from harness.eval.metrics import (
     first_scored_step,
     max_pooled,
     mean_std,
+    paired_auc_gap,
     task_min_lengths,
     truncate_to_task_min_length,
     unscored_count,
 )
 
 __all__ = [
-    "ALPHAS", "PROGRESS_POINTS", "AlarmStats", "CalibrationCheck", "EvalResult", "alarm_stats", "alpha_table",
+    "ALPHAS", "PROGRESS_POINTS", "AlarmStats", "CalibrationCheck", "EvalResult", "PairedGap", "alarm_stats", "alpha_table",
     "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "bootstrap_ci", "calibration_check",
-    "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std", "task_min_lengths",
+    "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std", "paired_auc_gap", "task_min_lengths",
     "truncate_to_task_min_length", "unscored_count",
 ]
 

@@ -177,6 +177,66 @@ def bootstrap_ci(statistic: Callable[[np.ndarray], float], n_items: int, *, n_bo
     return float(low), float(high)
 
 
+@dataclass(frozen=True)
+class PairedGap:
+    """The mean over groups (seeds) of AUC(first) − AUC(second) on the same rollouts, with its paired interval.
+
+    ``verdict`` reads the interval: ``"below"`` when it lies wholly below 0 (the first is worse, beyond noise),
+    ``"above"`` when wholly above, ``"indistinguishable"`` when it contains 0.
+    """
+
+    gap: float
+    low: float
+    high: float
+    rollouts: int
+
+    @property
+    def verdict(self) -> str:
+        if not (np.isfinite(self.low) and np.isfinite(self.high)):
+            return "undefined"
+        return "below" if self.high < 0 else "above" if self.low > 0 else "indistinguishable"
+
+
+def paired_auc_gap(groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], *, n_boot: int = 2000,
+                   seed: int = 0, level: float = 0.95) -> PairedGap:
+    """AUC difference of two detectors scored on the same rollouts, with a paired, stratified bootstrap interval.
+
+    ``groups``: one ``(first, second, labels)`` per seed, the two detectors' pooled per-rollout scores and the
+    rollouts' labels, aligned. Each resample draws every group's successes and failures with replacement (so both
+    classes stay present) and scores both detectors on the same draw, so the interval is that of the difference,
+    not of two independent AUCs; the statistic is the mean over groups. Two detectors on ~30 test rollouts differ
+    by ±0.1 in AUC by chance alone, which is why a floor is judged by this interval, not by the point gap.
+    """
+    rng = np.random.default_rng(seed)
+    point, resampled, rollouts = [], [], 0
+    for first, second, labels in groups:
+        first, second, labels = (np.asarray(v, dtype=np.float64) for v in (first, second, labels))
+        negatives, positives = np.flatnonzero(labels == 0), np.flatnonzero(labels == 1)
+        if len(negatives) == 0 or len(positives) == 0:
+            continue
+        rollouts += len(labels)
+        rows = np.hstack([negatives, positives])[None, :]
+        draws = np.hstack([rng.choice(negatives, (n_boot, len(negatives))),
+                           rng.choice(positives, (n_boot, len(positives)))])
+        point.append(_auc_of_rows(first, rows, len(positives)) - _auc_of_rows(second, rows, len(positives)))
+        resampled.append(_auc_of_rows(first, draws, len(positives)) - _auc_of_rows(second, draws, len(positives)))
+    if not point:
+        return PairedGap(float("nan"), float("nan"), float("nan"), 0)
+    tail = (1 - level) / 2 * 100
+    low, high = np.percentile(np.mean(resampled, axis=0), [tail, 100 - tail])
+    return PairedGap(float(np.mean(point)), float(low), float(high), rollouts)
+
+
+def _auc_of_rows(scores: np.ndarray, rows: np.ndarray, positives: int) -> np.ndarray:
+    """ROC AUC of each row of rollout indices whose last ``positives`` entries are failures (Mann–Whitney, ties
+    counted half), vectorised over the rows of a bootstrap."""
+    from scipy.stats import rankdata
+
+    ranks = rankdata(scores[rows], axis=1)
+    negatives = rows.shape[1] - positives
+    return (ranks[:, negatives:].sum(axis=1) - positives * (positives + 1) / 2) / (positives * negatives)
+
+
 def mean_std(values: Sequence[float]) -> tuple[float, float]:
     """Mean and standard deviation (ddof=0) over seeds, ignoring NaN."""
     values = np.asarray(values, dtype=np.float64)

@@ -91,8 +91,10 @@ class Views:
     def floors(self) -> Section:
         """Each detector against its declared sanity floor, per protocol."""
         return Section("Sanity floors: each detector against its declared floor (AUC)", self.report.tables["floor"],
-                       "A detector's floor is a simpler detector on the same information that it must match "
-                       "(tri-info: tri-info-summary); below_floor marks a protocol where it does not.")
+                       "A detector's floor (declared by its plugin) is a simpler detector on the same information "
+                       "that it must match. gap is the mean AUC difference over seeds on the same test rollouts, "
+                       "with a paired bootstrap 95% interval; below_floor marks a protocol where the interval lies "
+                       "wholly below 0, and indistinguishable one where it contains 0.")
 
     def modes(self) -> pd.DataFrame:
         accuracy, lead = self.report.tables["attribution_accuracy"], self.report.tables["lead_time"]

@@ -63,7 +63,7 @@ def build_tables(run_dir: str | os.PathLike[str]) -> Report:
         "logreg_vs_gru": tables.logreg_vs_gru_table(cells),
         "calibration": tables.calibration_table(cells),
         "calibration_pointwise": tables.calibration_table(cells, "fcp-pointwise"),
-        "floor": tables.floor_table(cells),
+        "floor": tables.floor_table(cells, rollouts),
         "scoring_start": tables.scoring_start_table(cells),
         "ablation": tables.ablation_table(cells),
         "latency": tables.latency_table(cells),

@@ -129,25 +129,47 @@ def calibration_table(cells: pd.DataFrame, rule: str = "fcp") -> pd.DataFrame:
                                       "tnr_low", "tnr_high", "test_successes", "n", "short"])
 
 
-def floor_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Each detector with a declared sanity floor against that floor, per protocol (mean AUC over seeds).
+def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
+    """Each detector with a declared sanity floor against that floor, per protocol: the AUC gap and its interval.
 
-    ``below_floor`` flags protocols where the detector's mean AUC is lower than its floor's. The floor is
-    found among the cells by detector id, run under the same protocol.
+    The floor is found among the cells by detector id, run under the same protocol and seed, so both scored
+    the same test rollouts; the gap (mean over seeds of AUC − floor AUC, max-pooled) carries a paired,
+    stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`). ``verdict`` is ``below`` only
+    where the interval lies wholly below 0, ``above`` where wholly above, else ``indistinguishable``;
+    ``below_floor`` is ``verdict == "below"``. Point estimates alone would flag noise: on ~30 test rollouts two
+    equally good detectors differ by about ±0.1.
     """
+    from harness.eval import max_pooled, paired_auc_gap
+
+    columns = ["protocol_label", "detector", "floor", "auc", "floor_auc", "gap", "gap_low", "gap_high", "n",
+               "rollouts", "verdict", "below_floor"]
     per_cell = one_row_per_cell(cells)
-    columns = ["protocol_label", "detector", "floor", "auc", "floor_auc", "gap", "n", "below_floor"]
     declared = per_cell.dropna(subset=["floor"])
-    if declared.empty:
+    if declared.empty or rollouts.empty:
         return pd.DataFrame(columns=columns)
-    means = per_cell.groupby(["protocol_label", "detector_id"])["auc"].agg(["mean", "count"])
+    pooled = rollouts.assign(pooled=[max_pooled([np.asarray(scores, dtype=np.float64)[:length]])[0]
+                                     for scores, length in zip(rollouts["scores"], rollouts["scored_length"])])
+    by_cell = {cell: frame.set_index("episode_id") for cell, frame in pooled.groupby("cell")}
     out = []
     for (protocol, detector, floor), group in declared.groupby(["protocol_label", "detector", "floor"]):
-        if (protocol, floor) not in means.index:
+        floors = per_cell[(per_cell["protocol_label"] == protocol) & (per_cell["detector_id"] == floor)]
+        floor_cell = dict(zip(floors["seed"], floors["cell"]))
+        pairs = [(by_cell[cell], by_cell[floor_cell[seed]]) for cell, seed in zip(group["cell"], group["seed"])
+                 if seed in floor_cell and cell in by_cell and floor_cell[seed] in by_cell]
+        if not pairs:
             continue
-        auc, floor_auc = float(group["auc"].mean()), float(means.loc[(protocol, floor), "mean"])
-        out.append({"protocol_label": protocol, "detector": detector, "floor": floor, "auc": auc,
-                    "floor_auc": floor_auc, "gap": auc - floor_auc, "n": len(group), "below_floor": auc < floor_auc})
+        groups = []
+        for mine, theirs in pairs:
+            shared = mine.index.intersection(theirs.index)
+            groups.append((mine.loc[shared, "pooled"].to_numpy(), theirs.loc[shared, "pooled"].to_numpy(),
+                           mine.loc[shared, "label"].to_numpy()))
+        gap = paired_auc_gap(groups)
+        seeds = [seed for seed in group["seed"] if seed in floor_cell]
+        out.append({"protocol_label": protocol, "detector": detector, "floor": floor,
+                    "auc": float(group[group["seed"].isin(seeds)]["auc"].mean()),
+                    "floor_auc": float(floors[floors["seed"].isin(seeds)]["auc"].mean()), "gap": gap.gap,
+                    "gap_low": gap.low, "gap_high": gap.high, "n": len(pairs), "rollouts": gap.rollouts,
+                    "verdict": gap.verdict, "below_floor": gap.verdict == "below"})
     return pd.DataFrame(out, columns=columns)
 
 

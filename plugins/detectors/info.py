@@ -29,7 +29,7 @@ class TriInfoDetector(SignalFusionDetector):
       see :class:`~harness.info.MetricScaler`;
     * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs`` (at most), ``batch_size``,
       ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience`` (early
-      stopping, on by default; ``validation_fraction=0`` turns it off);
+      stopping, off by default: ``validation_fraction > 0`` turns it on, see :mod:`harness.detect.gru`);
     * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
     """
 
@@ -40,7 +40,7 @@ class TriInfoDetector(SignalFusionDetector):
                  state_fields: Sequence[str] = ("state_emb",), unseen_source: str = "error", scaling: str = "robust",
                  clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.2, patience: int = 10, fuse: Sequence[str] | None = None,
+                 validation_fraction: float = 0.0, patience: int = 10, fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window

@@ -49,7 +49,7 @@ class ActionScoreDetector(FixedSignalDetector):
     def __init__(self, signal: str = "var", window: int = 30, k: int = 5, warmup: str = "full",
                  scaling: str = "robust", clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50,
                  batch_size: int = 16, learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.2, patience: int = 10, fuse: Sequence[str] | None = None,
+                 validation_fraction: float = 0.0, patience: int = 10, fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         _, minimum = action_score_function(signal, k)
@@ -103,7 +103,7 @@ class ChunkScoreDetector(FixedSignalDetector):
     def __init__(self, signal: str = "stac", gamma: str | float = "median", drop_gripper: bool = False,
                  gripper_dims: Sequence[int] = (-1,), scaling: str = "robust", clip: float | None = 5.0,
                  hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
-                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.2,
+                 weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
                  patience: int = 10, fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         check_chunk_signal(signal)

@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
 # The failbench v1 benchmark, generated with failbench's own commands (`make benchmark-v1` runs this).
 #
-#   bash benchmarks/suites/v1.sh [train|collect|run|publish|all]   (default: all)
+#   bash benchmarks/suites/v1.sh [train|collect|run|publish|all|check]   (default: all)
+#
+# `check` runs only v1-g1.toml (tri-info, its floor, safe-mlp, var and the G1 ablation rows, about a
+# quarter of the cells) into the same run folder and publishes it to leaderboards/v1-g1/; `run` then
+# resumes those cells into the full matrix.
 #
 # Every stage is resumable: a finished checkpoint folder is skipped (train-policy writes it atomically),
 # `failbench collect` and `failbench run` skip what is already stored, so after a crash, a kill or the
@@ -81,8 +85,14 @@ stage_train_collect() {
   $FB inspect "$STORE"
 }
 
-stage_run() {  # 732 cells, two at a time, one torch thread each
-  OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $FB run benchmarks/suites/v1.toml --out "$OUT/run" --workers 2
+stage_run() {  # run MATRIX: its cells two at a time, one torch thread each
+  OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $FB run "$1" --out "$OUT/run" --workers 2
+}
+
+stage_check() {  # the G1 check subset, published on its own board
+  stage_run benchmarks/suites/v1-g1.toml
+  $FB report "$OUT/run"
+  $FB publish "$OUT/run" --out leaderboards/v1-g1 --name "failbench v1, G1 check" --notes benchmarks/suites/v1.md
 }
 
 stage_publish() {
@@ -97,8 +107,9 @@ stage_publish() {
 mkdir -p "$OUT"
 case "${1:-all}" in
   train|collect) stage_train_collect ;;
-  run) stage_run ;;
+  run) stage_run benchmarks/suites/v1.toml ;;
+  check) stage_check ;;
   publish) stage_publish ;;
-  all) stage_train_collect; stage_run; stage_publish ;;
-  *) echo "usage: $0 [train|collect|run|publish|all]" >&2; exit 2 ;;
+  all) stage_train_collect; stage_run benchmarks/suites/v1.toml; stage_publish ;;
+  *) echo "usage: $0 [train|collect|run|publish|all|check]" >&2; exit 2 ;;
 esac

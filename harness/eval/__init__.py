@@ -41,11 +41,9 @@ from harness.eval.metrics import (
 
 __all__ = [
     "ALPHAS", "PROGRESS_POINTS", "AlarmStats", "CalibrationCheck", "EvalResult", "PairedGap", "alarm_stats",
-    "alpha_table",
-    "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "bootstrap_ci", "calibration_check",
-    "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std", "paired_auc_gap",
-    "task_min_lengths",
-    "truncate_to_task_min_length", "unscored_count",
+    "alpha_table", "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "bootstrap_ci",
+    "calibration_check", "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std",
+    "paired_auc_gap", "task_min_lengths", "truncate_to_task_min_length", "unscored_count",
 ]
 
 

@@ -181,7 +181,9 @@ def test_paired_auc_gap_reads_the_interval_not_the_point():
 
 
 def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
-    """The floor table joins a detector's and its floor's test rollouts per seed, and flags only a real gap."""
+    """The floor table joins a detector's and its floor's test rollouts per seed, and flags only a real gap.
+
+    ``det a`` runs on another metric set than the floor's only entry, so it has no floor to be judged by."""
     import pandas as pd
 
     from harness.report.tables import floor_table
@@ -190,10 +192,12 @@ def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     cells, rollouts = [], []
     for seed in (0, 1):
         labels = np.r_[np.zeros(25), np.ones(25)]
-        for detector, floor, strength in (("det", "det-floor", 0.0), ("det-floor", None, 3.0)):
+        for detector, floor, metrics, strength in (("det", "det-floor", "a,b", 0.0), ("det-floor", None, "a,b", 3.0),
+                                                   ("det a", "det-floor", "a", 0.0)):
             cell = f"{detector}-{seed}"
             cells.append({"rule": "fcp", "cell": cell, "protocol_label": "p", "detector": detector,
-                          "detector_id": detector, "seed": seed, "auc": 0.0, "floor": floor})
+                          "detector_id": detector.split()[0], "seed": seed, "auc": 0.0, "floor": floor,
+                          "metrics": metrics})
             for index, label in enumerate(labels):
                 curve = np.r_[np.nan, strength * label + rng.normal(size=9), 99.0]  # the last step is cut off
                 rollouts.append({"cell": cell, "episode_id": f"e{index}", "label": int(label), "scores": curve,

@@ -132,9 +132,9 @@ def calibration_table(cells: pd.DataFrame, rule: str = "fcp") -> pd.DataFrame:
 def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     """Each detector with a declared sanity floor against that floor, per protocol: the AUC gap and its interval.
 
-    The floor is found among the cells by detector id, run under the same protocol and seed, so both scored
-    the same test rollouts; the gap (mean over seeds of AUC − floor AUC, max-pooled) carries a paired,
-    stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`). ``verdict`` is ``below`` only
+    The floor is found among the cells by detector id and metric set, run under the same protocol and seed,
+    so both scored the same test rollouts on the same signals; the gap (mean over seeds of AUC − floor AUC,
+    max-pooled) carries a paired, stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`). ``verdict`` is ``below`` only
     where the interval lies wholly below 0, ``above`` where wholly above, else ``indistinguishable``;
     ``below_floor`` is ``verdict == "below"``. Point estimates alone would flag noise: on ~30 test rollouts two
     equally good detectors differ by about ±0.1.
@@ -152,7 +152,7 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     by_cell = {cell: frame.set_index("episode_id") for cell, frame in pooled.groupby("cell")}
     out = []
     for (protocol, detector, floor), group in declared.groupby(["protocol_label", "detector", "floor"]):
-        floors = per_cell[(per_cell["protocol_label"] == protocol) & (per_cell["detector_id"] == floor)]
+        floors = _floor_cells(per_cell, protocol, floor, group["metrics"].iloc[0])
         floor_cell = dict(zip(floors["seed"], floors["cell"]))
         pairs = [(by_cell[cell], by_cell[floor_cell[seed]]) for cell, seed in zip(group["cell"], group["seed"])
                  if seed in floor_cell and cell in by_cell and floor_cell[seed] in by_cell]
@@ -171,6 +171,18 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
                     "gap_low": gap.low, "gap_high": gap.high, "n": len(pairs), "rollouts": gap.rollouts,
                     "verdict": gap.verdict, "below_floor": gap.verdict == "below"})
     return pd.DataFrame(out, columns=columns)
+
+
+def _floor_cells(per_cell: pd.DataFrame, protocol: str, floor: str, metrics: str | None) -> pd.DataFrame:
+    """The floor's cells under ``protocol`` on the same metric set, its default-labelled entry last per seed.
+
+    A single-metric variant is judged against a floor on that metric, never against the triplet's floor; a
+    variant with no such floor in the run gets no row. Where the matrix holds several entries of the floor
+    with those metrics, the one labelled by the floor's own id (its defaults) wins.
+    """
+    same_metrics = per_cell["metrics"].isna() if metrics is None or pd.isna(metrics) else per_cell["metrics"] == metrics
+    floors = per_cell[(per_cell["protocol_label"] == protocol) & (per_cell["detector_id"] == floor) & same_metrics]
+    return floors.assign(default=floors["detector"] == floor).sort_values("default", kind="stable")
 
 
 def scoring_start_table(cells: pd.DataFrame) -> pd.DataFrame:

@@ -50,6 +50,23 @@ def test_collect_act_checkpoint_with_injections(tmp_path):
     assert len(frozen) == 2 and all(r.failure_onset == 3 for r in frozen)
 
 
+def test_a_source_is_not_resumed_by_another_network_or_embedding_rate(tmp_path):
+    """Under one name, chunked ACT or a checkpoint retrained in place would resume the source with episodes
+    of another kind: the episode key cannot tell them apart, the stored meta can."""
+    checkpoint = tmp_path / "act"
+    train_policy("lerobot-act", ENV, checkpoint, demos=2, steps=2, batch_size=8, overrides=TINY_ACT)
+    out = tmp_path / "store"
+    source = ("--policy", f"lerobot-act:{checkpoint}", "--name", "act", "--workers", "1")
+    assert _run(_collect_command(out, *source, "--episodes", "1")).returncode == 0
+    chunked = _run(_collect_command(out, *source, "--episodes", "2", "--option", "temporal_ensemble_coeff=null"))
+    assert chunked.returncode == 2 and "embedding rate" in chunked.stdout and "per call" in chunked.stdout, \
+        chunked.stdout + chunked.stderr
+    (checkpoint / "retrained.txt").write_text("another network")
+    retrained = _run(_collect_command(out, *source, "--episodes", "2"))
+    assert retrained.returncode == 2 and "came from checkpoint" in retrained.stdout, retrained.stdout
+    assert [info.episode_id for info in RolloutStore(out).infos()] == [f"{ENV}/act/none/seed-0"]
+
+
 def test_kill_9_then_resume_gives_every_episode_once(tmp_path):
     out = tmp_path / "store"
     command = _collect_command(out, "--policy", "scripted", "--option", "noise=0.6", "--episodes", "60",

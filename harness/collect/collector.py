@@ -188,7 +188,7 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
     store = store if isinstance(store, RolloutStore) else RolloutStore(store, create=True)
     jobs = plan(env_id, policy, episodes=episodes, inject=inject, seed=seed, env_options=env_options,
                 max_steps=max_steps)
-    _check_same_env_options(store, env_id, policy.name, dict(env_options or {}))
+    _check_same_source(store, env_id, policy, dict(env_options or {}))
     todo = [job for job in jobs if job.episode_id not in store]
     start = time.monotonic()
     errored: list[EpisodeResult] = []  # finished episodes are not kept: a long collection would hold them all
@@ -199,6 +199,7 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
         job = todo[index]
         done += 1
         if not result.errored:
+            _check_same_embedding_rate(store, job, policy, result)
             try:
                 store.append(to_rollout(job, policy, result))
             except RolloutValidationError as error:
@@ -217,21 +218,49 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
                           time.monotonic() - start, errors, written)
 
 
-def _check_same_env_options(store: RolloutStore, env_id: str, policy_name: str, options: dict[str, Any]) -> None:
-    """Refuse to mix, in one source, episodes collected under other env options (e.g. ``--full-length``).
+def _check_same_source(store: RolloutStore, env_id: str, policy: PolicyRef, options: dict[str, Any]) -> None:
+    """Refuse to resume a source whose stored episodes are of another kind: other env options (e.g.
+    ``--full-length``) or another network behind the same policy name (a checkpoint retrained in place).
 
-    The episode key leaves the options out, so a rerun with other options would otherwise resume the
-    source with episodes of another kind. Episodes stored without recorded options are not compared.
+    The episode key holds neither, so a rerun would otherwise add episodes of another kind to the source.
+    Episodes stored without the recorded field are not compared on it.
     """
-    wanted = _effective_env_options(options)
+    stored = _first_stored_meta(store, env_id, policy.name)
+    if stored is None:
+        return
+    episode, meta = stored
+    recorded = meta.get("env_options")
+    if recorded is not None and _effective_env_options(recorded) != _effective_env_options(options):
+        raise ValueError(f"{store.path}: episode {episode!r} of ({policy.name}, {env_id}) was collected with env "
+                         f"options {recorded}, this run uses {options}; collect into another store or with the "
+                         "same options (e.g. --full-length)")
+    recorded_sha, wanted_sha = meta.get("checkpoint_sha256"), checkpoint_sha256(policy.checkpoint)
+    if "checkpoint_sha256" in meta and recorded_sha != wanted_sha:
+        raise ValueError(f"{store.path}: episode {episode!r} of ({policy.name}, {env_id}) came from checkpoint "
+                         f"sha256 {recorded_sha}, {policy.checkpoint} now hashes to {wanted_sha}; collect this "
+                         "network into another store, or under another name (--name)")
+
+
+def _check_same_embedding_rate(store: RolloutStore, job: CollectJob, policy: PolicyRef,
+                               result: EpisodeResult) -> None:
+    """Refuse to add an episode whose embeddings were computed at another rate than the stored ones' (e.g.
+    ACT queried every step against ACT run in chunks): known only once the policy has run an episode."""
+    stored = _first_stored_meta(store, job.spec.env_id, policy.name)
+    if stored is None or "embedding_rate" not in stored[1]:
+        return
+    episode, meta = stored
+    if meta["embedding_rate"] != result.embedding_rate:
+        raise ValueError(f"{store.path}: episode {episode!r} of ({policy.name}, {job.spec.env_id}) has embedding "
+                         f"rate {meta['embedding_rate']}, this run's {job.episode_id!r} has {result.embedding_rate}; "
+                         "collect into another store, or under another name (--name)")
+
+
+def _first_stored_meta(store: RolloutStore, env_id: str, policy_name: str) -> tuple[str, dict[str, Any]] | None:
+    """The id and meta of the first stored episode of (``policy_name``, ``env_id``), None if there is none."""
     for info in store.infos():
-        stored = info.meta.get("env_options")
-        if info.env == env_id and info.policy == policy_name and stored is not None:
-            if _effective_env_options(stored) != wanted:
-                raise ValueError(f"{store.path}: episode {info.episode_id!r} of ({policy_name}, {env_id}) was "
-                                 f"collected with env options {stored}, this run uses {options}; collect into "
-                                 f"another store or with the same options (e.g. --full-length)")
-            return
+        if info.env == env_id and info.policy == policy_name:
+            return info.episode_id, info.meta
+    return None
 
 
 def _effective_env_options(options: Mapping[str, Any]) -> dict[str, Any]:

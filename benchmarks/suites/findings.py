@@ -39,9 +39,11 @@ def triplet_against_all_eight(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
 
 
 def window_sweep(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
-    """The triplet's AUC against W per protocol, and their mean."""
+    """The triplet's AUC against W per protocol, and their mean; empty when the run has no W sweep."""
     sweep = tables["sensitivity_window"]
     sweep = sweep[sweep["metrics"] == ",".join(TRIPLET)]
+    if sweep.empty:
+        return pd.DataFrame()
     wide = sweep.pivot_table(index="protocol_label", columns="window", values="auc_mean")
     wide.loc["mean"] = wide.mean()
     return wide
@@ -67,7 +69,7 @@ def main(run_dir: str) -> None:
         ("Default detectors by protocol kind (AUC)", detectors_by_protocol_kind(results)),
     ]
     for title, frame in sections:
-        print(f"### {title}\n\n{_markdown(frame)}\n")
+        print(f"### {title}\n\n{_markdown(frame) if not frame.empty else '(not in this run)'}\n")
 
 
 if __name__ == "__main__":

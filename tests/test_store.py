@@ -62,6 +62,24 @@ def test_episode_ids_with_slashes_and_spaces_round_trip(store):
     assert store.episode_path("real/robot 1/ep:3").parent == store.path / "episodes"
 
 
+@pytest.mark.parametrize("episode_id", [".hidden", ".", "..", "..%2E"])
+def test_episode_ids_that_start_with_a_dot_are_stored_and_read_back(store, episode_id):
+    """A dot-prefixed file name would be a hidden temporary to the store's readers: the id would vanish."""
+    store.append(make_rollout(episode_id))
+    assert len(store) == 1 and episode_id in store and store.read().episode_ids == [episode_id]
+    assert store.load(episode_id).episode_id == episode_id
+    assert not store.episode_path(episode_id).name.startswith(".")
+
+
+def test_an_id_too_long_for_a_file_name_is_refused_naming_it(store):
+    episode_id = "robot-" + "x" * 300
+    with pytest.raises(RolloutValidationError, match="episode 'robot-x+….*field 'episode_id'.*too long to store.*314 bytes"):
+        store.append(make_rollout(episode_id))
+    assert len(store) == 0
+    store.append(make_rollout("y" * (255 - len(".parquet"))))  # the longest id that fits is stored
+    assert len(store) == 1
+
+
 def test_meta_must_be_json(store):
     with pytest.raises(RolloutValidationError, match="field 'meta'"):
         store.append(make_rollout(meta={"bad": object()}))

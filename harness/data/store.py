@@ -56,6 +56,8 @@ SCHEMA_VERSION = 1
 FORMAT_NAME = "failbench.rollouts"
 MANIFEST_NAME = "failbench_store.json"
 EPISODE_DIR = "episodes"
+#: The longest file name (bytes) the common file systems (ext4, APFS, NTFS) allow.
+MAX_FILE_NAME_BYTES = 255
 _SCALAR_COLUMNS: dict[str, pa.DataType] = {
     "policy": pa.string(), "env": pa.string(), "task": pa.string(), "domain": pa.string(),
     "seed": pa.int64(), "success": pa.bool_(), "exec_horizon": pa.int32(),
@@ -105,8 +107,21 @@ class RolloutStore:
         return self.episode_path(episode_id).exists()
 
     def episode_path(self, episode_id: str) -> Path:
-        """The file an episode is (or would be) stored in."""
-        return self._episode_dir / f"{quote(episode_id, safe='-_.')}.parquet"
+        """The file an episode is (or would be) stored in.
+
+        The id is percent-encoded, a leading ``.`` included (``.hidden``, ``.``, ``..``), since hidden names
+        are this store's temporaries and readers skip them. An id whose file name would pass the file
+        system's 255-byte limit is refused here, naming the episode, rather than by the OS on write.
+        """
+        name = quote(episode_id, safe="-_.")
+        if name.startswith("."):
+            name = "%2E" + name[1:]
+        name += ".parquet"
+        if len(name.encode()) > MAX_FILE_NAME_BYTES:
+            raise RolloutValidationError(f"is too long to store: its file name would have {len(name.encode())} "
+                                         f"bytes, at most {MAX_FILE_NAME_BYTES} are allowed; use a shorter id",
+                                         episode_id=episode_id[:60] + "…", field="episode_id")
+        return self._episode_dir / name
 
     def _episode_files(self) -> list[Path]:
         return sorted(p for p in self._episode_dir.glob("*.parquet") if not p.name.startswith("."))
@@ -126,7 +141,7 @@ class RolloutStore:
                                          field="episode_id")
         self._check_shapes_match_source(rollout.info())
         table = _to_table(rollout)
-        tmp = self._episode_dir / f".{final.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+        tmp = self._episode_dir / f".{os.getpid()}.{uuid.uuid4().hex}.tmp"  # short: final may use all 255 bytes
         try:
             with open(tmp, "wb") as handle:
                 pq.write_table(table, handle, compression="zstd")

@@ -64,9 +64,27 @@ def _without(rollouts: RolloutSet, **changes) -> RolloutSet:
 @pytest.mark.parametrize("name", ["stac", "stac-single", "gru-stac", "fiper-ace", "fiper"])
 def test_chunk_detectors_without_samples_say_how_to_collect_them(name):
     rollouts = _without(make_case(n=6), sampled_chunks=None)
-    with pytest.raises(MissingFieldError, match=r"sampled_chunks.*--sample-chunks N") as caught:
+    with pytest.raises(MissingFieldError, match=r"sampled_chunks.*--option samples=N") as caught:
         make_detector(name).fit(rollouts)
     assert isinstance(caught.value, NotApplicableError)
+
+
+def test_the_collect_hint_names_real_flags_and_a_real_option():
+    """The fix an n/a reason gives must work: `failbench collect` has its flags, lerobot-diffusion its option."""
+    import inspect
+    import re
+
+    import typer
+
+    from harness.cli import app
+    from harness.info.chunks import GENERATIVE_HINT
+    from plugins.policies.lerobot_policy import DiffusionPolicyAdapter
+
+    collect = typer.main.get_command(app).commands["collect"]
+    flags = {flag for param in collect.params for flag in param.opts}
+    assert set(re.findall(r"--[a-z-]+", GENERATIVE_HINT)) <= flags
+    options = re.findall(r"--option (\w+)=", GENERATIVE_HINT)
+    assert options and set(options) <= set(inspect.signature(DiffusionPolicyAdapter).parameters)
 
 
 @pytest.mark.parametrize("name", ["stac", "gru-stac", "fiper-ace", "fiper"])

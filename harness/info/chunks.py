@@ -35,7 +35,9 @@ from harness.info.estimators import entropy_kl
 
 CHUNK_SIGNALS = ("stac", "stac-single", "ace")
 GAMMAS = ("median", "inverse_dim")
-SAMPLES_HINT = "it needs sampled_chunks (N per call): collect with a generative policy and --sample-chunks N"
+#: How to collect sampled chunks, named in every n/a reason that lacks them (a real flag and option).
+GENERATIVE_HINT = "collect with a generative policy, e.g. --policy lerobot-diffusion:CKPT --option samples=N"
+SAMPLES_HINT = f"it needs sampled_chunks (N per call): {GENERATIVE_HINT}"
 #: Fewest samples per position for the k-NN entropy; below, ACE uses the Gaussian entropy.
 KL_MIN_SAMPLES = 8
 
@@ -197,8 +199,7 @@ def check_samples(rollouts: RolloutSet, name: str, *, minimum: int) -> None:
     n_samples = rollouts.shape("sampled_chunks")[0]
     if n_samples < minimum:
         raise NotApplicableError(f"n/a: {name} needs at least {minimum} sampled chunks per call, these rollouts have "
-                                 f"{n_samples} (a deterministic policy); collect with a generative policy and "
-                                 f"--sample-chunks N")
+                                 f"{n_samples} (a deterministic policy); {GENERATIVE_HINT}")
 
 
 def check_overlap(rollouts: RolloutSet, name: str) -> None:

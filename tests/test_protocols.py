@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import textwrap
@@ -17,6 +18,8 @@ from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.diagnosis import MODES
 from harness.protocols import MatrixError, Protocol, expand, load_matrix, load_results, run_matrix
+from harness.report.frame import read_run
+from harness.rundir import RunDirectoryError
 
 MATRIX = """
 name = "tiny"
@@ -160,6 +163,13 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
     rerun = run_matrix(matrix, out)
     assert rerun.skipped == 23 and rerun.counts == {"ok": 1}
     assert json.loads((stale / "result.json").read_text())["metrics"] == ok["metrics"]
+
+    (stale / "result.json").write_text("")  # damaged from outside: named, with the way back, never skipped
+    named = re.escape(f"{stale / 'result.json'}: unreadable run file")
+    with pytest.raises(RunDirectoryError, match=f"{named}.*delete {re.escape(str(stale))} to run that cell again"):
+        run_matrix(matrix, out)
+    with pytest.raises(RunDirectoryError, match=named):
+        read_run(out)
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,6 @@
 """Running a protocol matrix into a run directory: resumable, in local worker processes or on Ray.
 
-Layout::
-
-    RUN_DIR/matrix.json                 the validated matrix, its hash, versions, store fingerprints
-    RUN_DIR/cells/<key>/result.json     status, metrics per α (and native rules), sizes, timings, versions
-    RUN_DIR/cells/<key>/scores.parquet  episode_id, label, per-step test scores
-    RUN_DIR/summary.json                counts by status and the wall time of the last run
+The run directory's layout, and its readers, are :mod:`harness.rundir`.
 
 A cell's key hashes its configuration and the fingerprint of its store's
 episodes, so rerunning skips cells that finished (``ok`` or ``n/a``) and
@@ -44,6 +39,8 @@ from harness.atomic import atomic_directory, atomic_write_text
 from harness.data import RolloutStore
 from harness.protocols.cells import FINISHED, CellOutcome, run_cell, versions
 from harness.protocols.matrix import Cell, Matrix, expand
+from harness.rundir import (CELLS_DIR, MATRIX_FILE, RESULT_FILE, SCORES_FILE, SUMMARY_FILE, cell_dir, read_result,
+                            read_results)
 
 EXECUTORS = ("local", "ray")
 
@@ -76,15 +73,6 @@ def store_fingerprint(store: RolloutStore) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def cell_dir(out: Path, key: str) -> Path:
-    return out / "cells" / key
-
-
-def read_result(out: Path, key: str) -> dict[str, Any] | None:
-    path = cell_dir(out, key) / "result.json"
-    return json.loads(path.read_text()) if path.exists() else None
-
-
 def execute_task(task: Task) -> CellOutcome:
     """Run one cell on its store's episodes with one torch thread (in whichever process executes it)."""
     with _one_torch_thread():
@@ -105,9 +93,9 @@ def _one_torch_thread() -> Iterator[None]:
 
 def write_cell(directory: Path, outcome: CellOutcome) -> None:
     with atomic_directory(directory) as staging:
-        (staging / "result.json").write_text(json.dumps(outcome.result, indent=1, default=float))
+        (staging / RESULT_FILE).write_text(json.dumps(outcome.result, indent=1, default=float))
         if outcome.columns:
-            pq.write_table(_scores_table(outcome.columns), staging / "scores.parquet")
+            pq.write_table(_scores_table(outcome.columns), staging / SCORES_FILE)
 
 
 _COLUMN_TYPES = {"episode_id": pa.string(), "label": pa.int8(), "scores": pa.list_(pa.float64()),
@@ -133,7 +121,7 @@ def plan(matrix: Matrix, out: Path) -> tuple[list[Task], int]:
             done += 1
             continue
         tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out))
-    _write_json(out / "matrix.json", {"matrix": matrix.model_dump(mode="json"), "hash": matrix.config_hash(),
+    _write_json(out / MATRIX_FILE, {"matrix": matrix.model_dump(mode="json"), "hash": matrix.config_hash(),
                                       "stores": fingerprints, "versions": versions()})
     return tasks, done
 
@@ -153,7 +141,7 @@ def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "
     if address is not None and executor != "ray":
         raise ValueError(f"address is for the ray executor; the {executor} executor takes none")
     out = Path(out)
-    (out / "cells").mkdir(parents=True, exist_ok=True)
+    (out / CELLS_DIR).mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     tasks, done = plan(matrix, out)
     counts: dict[str, int] = {}
@@ -165,7 +153,7 @@ def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "
         if progress is not None:
             progress(index, len(tasks), outcome.result)
     summary = RunSummary(total=len(tasks) + done, skipped=done, counts=counts, wall_s=time.perf_counter() - started)
-    _write_json(out / "summary.json", summary.as_dict())
+    _write_json(out / SUMMARY_FILE, summary.as_dict())
     return summary
 
 
@@ -216,5 +204,5 @@ def _write_json(path: Path, data: Any) -> None:
 
 
 def load_results(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """Every cell result in a run directory."""
-    return [json.loads(path.read_text()) for path in sorted(Path(out).glob("cells/*/result.json"))]
+    """Every cell result in a run directory (see :func:`harness.rundir.read_results`)."""
+    return read_results(out)

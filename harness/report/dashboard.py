@@ -23,6 +23,7 @@ from harness.atomic import atomic_write_text
 from harness.detect.conformal import FunctionalCP, progress_of
 from harness.plots import pyplot, save_figure
 from harness.report.frame import read_run
+from harness.rundir import scores_path
 
 
 class DashboardError(ValueError):
@@ -86,7 +87,7 @@ def episode_view(run_dir: str | os.PathLike[str], episode_id: str | None = None,
     if cell is None:
         cell = _pick_cell(read_run(run_dir)[1], detector, protocol, seed)
     if rows is None:
-        rows = pd.read_parquet(Path(run_dir) / "cells" / cell["cell"] / "scores.parquet")
+        rows = pd.read_parquet(scores_path(run_dir, cell["cell"]))
     if episode_id is None:
         episode_id = str(rows["episode_id"].iloc[0])
     match = rows[rows["episode_id"] == episode_id]
@@ -153,7 +154,7 @@ def write_gallery(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], 
                   alpha: float | None = None, sample_seed: int = 0) -> tuple[Path, Path]:
     """A grid of ``count`` test rollouts of one cell (half failures where there are enough), PNG and HTML."""
     cell = _pick_cell(read_run(run_dir)[1], detector, protocol, seed)
-    rows = pd.read_parquet(Path(run_dir) / "cells" / cell["cell"] / "scores.parquet")
+    rows = pd.read_parquet(scores_path(run_dir, cell["cell"]))
     rng = np.random.default_rng(sample_seed)
     failures, successes = rows[rows["label"] == 1], rows[rows["label"] == 0]
     take_failures = min(len(failures), max(count - len(successes), (count + 1) // 2))

@@ -6,14 +6,13 @@ frames, so a table and the figure drawn from it always agree.
 
 from __future__ import annotations
 
-import json
 import os
-from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
 from harness.eval.metrics import PROGRESS_POINTS
+from harness.rundir import RunDirectoryError, read_manifest, read_results, scores_path
 
 #: The columns every row of :func:`cells_frame` has (besides ``ba@<progress>``).
 CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
@@ -28,18 +27,9 @@ RULE_NAMES = {"fcp": "functional CP (band)", "fcp-pointwise": "functional CP, po
 BA_COLUMNS = tuple(f"ba@{point}" for point in PROGRESS_POINTS)
 
 
-class RunDirectoryError(ValueError):
-    """A folder that is not a finished or partial ``failbench run`` directory."""
-
-
 def read_run(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The run's ``matrix.json`` and every cell result, whatever its status."""
-    run_dir = Path(run_dir)
-    manifest = run_dir / "matrix.json"
-    if not manifest.exists():
-        raise RunDirectoryError(f"{run_dir}: no matrix.json; is this the --out folder of `failbench run`?")
-    results = [json.loads(path.read_text()) for path in sorted(run_dir.glob("cells/*/result.json"))]
-    return json.loads(manifest.read_text()), results
+    return read_manifest(run_dir), read_results(run_dir)
 
 
 def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
@@ -81,7 +71,7 @@ def rollouts_frame(run_dir: str | os.PathLike[str], results: list[dict[str, Any]
     """One row per scored test rollout of every ``ok`` cell, with the cell's protocol, detector and seed."""
     frames = []
     for result in results:
-        path = Path(run_dir) / "cells" / result["cell"] / "scores.parquet"
+        path = scores_path(run_dir, result["cell"])
         if result["status"] != "ok" or not path.exists():
             continue
         table = pd.read_parquet(path)

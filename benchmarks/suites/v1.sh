@@ -4,8 +4,9 @@
 #   bash benchmarks/suites/v1.sh [train|collect|run|publish|all|check]   (default: all)
 #
 # `check` runs only v1-g1.toml (tri-info, its floor, safe-mlp, var and the G1 ablation rows, about a
-# quarter of the cells) into the same run folder and publishes it to leaderboards/v1-g1/; `run` then
-# resumes those cells into the full matrix.
+# quarter of the cells) into the same run folder and publishes what the folder holds; `run` then resumes
+# those cells into the full matrix. `publish` publishes every finished cell of the folder, whichever
+# matrix ran it.
 #
 # Every stage is resumable: a finished checkpoint folder is skipped (train-policy writes it atomically),
 # `failbench collect` and `failbench run` skip what is already stored, so after a crash, a kill or the
@@ -89,14 +90,7 @@ stage_run() {  # run MATRIX: its cells two at a time, one torch thread each
   OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $FB run "$1" --out "$OUT/run" --workers 2
 }
 
-stage_check() {  # the G1 check subset, published on its own board
-  stage_run benchmarks/suites/v1-g1.toml
-  $FB report "$OUT/run"
-  $FB publish "$OUT/run" --out leaderboards/v1-g1 --name "failbench v1, G1 check" --notes benchmarks/suites/v1.md
-}
-
-stage_publish() {
-  $FB report "$OUT/run"
+stage_publish() {  # publish writes the report into the board (report/)
   $FB publish "$OUT/run" --out leaderboards/v1 --name "failbench v1" --notes benchmarks/suites/v1.md
   $FB dashboard "$OUT/run" --detector tri-info --protocol "id: act ManiSkill" --seed 0 --gallery 6 \
     --out leaderboards/v1/dashboards/id-act-maniskill
@@ -108,7 +102,7 @@ mkdir -p "$OUT"
 case "${1:-all}" in
   train|collect) stage_train_collect ;;
   run) stage_run benchmarks/suites/v1.toml ;;
-  check) stage_check ;;
+  check) stage_run benchmarks/suites/v1-g1.toml; stage_publish ;;
   publish) stage_publish ;;
   all) stage_train_collect; stage_run benchmarks/suites/v1.toml; stage_publish ;;
   *) echo "usage: $0 [train|collect|run|publish|all|check]" >&2; exit 2 ;;

@@ -188,7 +188,8 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
     store = store if isinstance(store, RolloutStore) else RolloutStore(store, create=True)
     jobs = plan(env_id, policy, episodes=episodes, inject=inject, seed=seed, env_options=env_options,
                 max_steps=max_steps)
-    _check_same_source(store, env_id, policy, dict(env_options or {}))
+    stored = _first_stored_meta(store, env_id, policy.name)  # the source's reference episode, read once
+    _check_same_source(store, stored, env_id, policy, dict(env_options or {}))
     todo = [job for job in jobs if job.episode_id not in store]
     start = time.monotonic()
     errored: list[EpisodeResult] = []  # finished episodes are not kept: a long collection would hold them all
@@ -199,7 +200,7 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
         job = todo[index]
         done += 1
         if not result.errored:
-            _check_same_embedding_rate(store, job, policy, result)
+            _check_same_embedding_rate(store, stored, job, policy, result)
             try:
                 store.append(to_rollout(job, policy, result))
             except RolloutValidationError as error:
@@ -218,14 +219,15 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
                           time.monotonic() - start, errors, written)
 
 
-def _check_same_source(store: RolloutStore, env_id: str, policy: PolicyRef, options: dict[str, Any]) -> None:
+def _check_same_source(store: RolloutStore, stored: tuple[str, dict[str, Any]] | None, env_id: str,
+                       policy: PolicyRef, options: dict[str, Any]) -> None:
     """Refuse to resume a source whose stored episodes are of another kind: other env options (e.g.
     ``--full-length``) or another network behind the same policy name (a checkpoint retrained in place).
 
     The episode key holds neither, so a rerun would otherwise add episodes of another kind to the source.
-    Episodes stored without the recorded field are not compared on it.
+    ``stored`` is the source's first stored episode (id, meta); one stored without a field is not compared
+    on it.
     """
-    stored = _first_stored_meta(store, env_id, policy.name)
     if stored is None:
         return
     episode, meta = stored
@@ -241,11 +243,10 @@ def _check_same_source(store: RolloutStore, env_id: str, policy: PolicyRef, opti
                          "network into another store, or under another name (--name)")
 
 
-def _check_same_embedding_rate(store: RolloutStore, job: CollectJob, policy: PolicyRef,
-                               result: EpisodeResult) -> None:
+def _check_same_embedding_rate(store: RolloutStore, stored: tuple[str, dict[str, Any]] | None, job: CollectJob,
+                               policy: PolicyRef, result: EpisodeResult) -> None:
     """Refuse to add an episode whose embeddings were computed at another rate than the stored ones' (e.g.
     ACT queried every step against ACT run in chunks): known only once the policy has run an episode."""
-    stored = _first_stored_meta(store, job.spec.env_id, policy.name)
     if stored is None or "embedding_rate" not in stored[1]:
         return
     episode, meta = stored

@@ -134,10 +134,10 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
 
     The floor is found among the cells by detector id and metric set, run under the same protocol and seed,
     so both scored the same test rollouts on the same signals; the gap (mean over seeds of AUC − floor AUC,
-    max-pooled) carries a paired, stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`). ``verdict`` is ``below`` only
-    where the interval lies wholly below 0, ``above`` where wholly above, else ``indistinguishable``;
-    ``below_floor`` is ``verdict == "below"``. Point estimates alone would flag noise: on ~30 test rollouts two
-    equally good detectors differ by about ±0.1.
+    max-pooled) carries a paired, stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`).
+    ``verdict`` is ``below`` only where the interval lies wholly below 0, ``above`` where wholly above, else
+    ``indistinguishable``; ``below_floor`` is ``verdict == "below"``. Point estimates alone would flag noise:
+    on ~30 test rollouts two equally good detectors differ by about ±0.1.
     """
     from harness.eval import max_pooled, paired_auc_gap
 
@@ -180,7 +180,8 @@ def _floor_cells(per_cell: pd.DataFrame, protocol: str, floor: str, metrics: str
     variant with no such floor in the run gets no row. Where the matrix holds several entries of the floor
     with those metrics, the one labelled by the floor's own id (its defaults) wins.
     """
-    same_metrics = per_cell["metrics"].isna() if metrics is None or pd.isna(metrics) else per_cell["metrics"] == metrics
+    unlisted = metrics is None or pd.isna(metrics)
+    same_metrics = per_cell["metrics"].isna() if unlisted else per_cell["metrics"] == metrics
     floors = per_cell[(per_cell["protocol_label"] == protocol) & (per_cell["detector_id"] == floor) & same_metrics]
     return floors.assign(default=floors["detector"] == floor).sort_values("default", kind="stable")
 

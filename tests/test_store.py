@@ -73,7 +73,8 @@ def test_episode_ids_that_start_with_a_dot_are_stored_and_read_back(store, episo
 
 def test_an_id_too_long_for_a_file_name_is_refused_naming_it(store):
     episode_id = "robot-" + "x" * 300
-    with pytest.raises(RolloutValidationError, match="episode 'robot-x+….*field 'episode_id'.*too long to store.*314 bytes"):
+    named = "episode 'robot-x+….*field 'episode_id'.*too long to store.*314 bytes"
+    with pytest.raises(RolloutValidationError, match=named):
         store.append(make_rollout(episode_id))
     assert len(store) == 0
     store.append(make_rollout("y" * (255 - len(".parquet"))))  # the longest id that fits is stored

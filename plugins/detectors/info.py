@@ -27,9 +27,10 @@ class TriInfoDetector(SignalFusionDetector):
       ``state_fields`` (state VAE modalities), ``unseen_source`` (see :mod:`harness.detect.signals`);
     * scaling: ``scaling`` (``"robust"`` median/IQR or ``"standard"`` z-score) and ``clip`` (bound on |z|),
       see :class:`~harness.info.MetricScaler`;
-    * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs`` (at most, with early stopping), ``batch_size``,
-      ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience`` (early
-      stopping, off by default: ``validation_fraction > 0`` turns it on, see :mod:`harness.detect.gru`);
+    * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs`` (at most, with early
+      stopping), ``batch_size``, ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction``
+      and ``patience`` (early stopping, off by default: ``validation_fraction > 0`` turns it on, see
+      :mod:`harness.detect.gru`);
     * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
     """
 

@@ -158,7 +158,14 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     out = tmp_path / "leaderboards" / "tiny"
     notes = tmp_path / "notes.md"
     notes.write_text("How this was made:\n\n| step | command |\n|---|---|\n| run | `failbench run m.toml` |\n")
+    (out / "detectors").mkdir(parents=True)
+    (out / "detectors" / "retired.html").write_text("an earlier publish's page")  # this run has no such detector
+    (out / "dashboards").mkdir()
+    (out / "dashboards" / "gallery.html").write_text("drawn by failbench dashboard")
     published = publish(run, out, name="tiny", notes=notes)
+    assert not (out / "detectors" / "retired.html").exists()
+    assert (out / "dashboards" / "gallery.html").read_text() == "drawn by failbench dashboard"
+    assert [p.name for p in out.parent.iterdir()] == ["tiny"]  # no staging folder left beside it
     board = json.loads((out / "leaderboard.json").read_text())
     assert board["name"] == "tiny" and board["version"] and len(board["config_hash"]) == 12 and board["date"]
     assert len(board["tables"]["auc"]) == 13  # as in the report: stac and tri-info W = 20 n/a on pybullet-scripted

@@ -11,6 +11,11 @@ The published folder is self-contained and citable::
 
 Pages use only relative links and inline CSS, so they open from ``file://``
 with no network.
+
+A publish replaces all of these at once (:data:`PUBLISHED`): the board is written into a staging folder, the
+entries of the folder that publish does not write (e.g. ``dashboards/``, drawn by ``failbench dashboard``)
+are copied into it, and it then takes the folder's place. A detector or protocol that an earlier publish
+showed and this run does not leaves no stale page behind, and a publish that fails leaves the old board.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,12 +31,15 @@ from typing import Any
 import pandas as pd
 
 import harness
-from harness.atomic import atomic_write_text
+from harness.atomic import atomic_directory, atomic_write_text
 from harness.leaderboard import site
 from harness.leaderboard.views import Views, build_views
 from harness.report import write_report
 
-__all__ = ["Published", "publish"]
+__all__ = ["PUBLISHED", "Published", "publish"]
+
+#: The entries of a board folder that ``publish`` writes; every other entry is kept as it is.
+PUBLISHED = ("README.md", "leaderboard.csv", "leaderboard.json", "index.html", "report", "detectors", "protocols")
 
 
 @dataclass(frozen=True)
@@ -43,7 +52,7 @@ class Published:
 def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, name: str | None = None,
             notes: str | os.PathLike[str] | None = None, correlation: bool = True,
             today: dt.date | None = None) -> Published:
-    """Write the leaderboard of ``run_dir`` into ``out`` (replacing what an earlier publish wrote there).
+    """Write the leaderboard of ``run_dir`` into ``out``, replacing what an earlier publish wrote there.
 
     ``notes`` is a Markdown file (how the data was made, the commands, a discussion of the results) placed
     under the title of ``README.md`` and of ``index.html``; it is kept with the published tables because an
@@ -51,8 +60,17 @@ def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, nam
     """
     out = Path(out)
     notes_text = Path(notes).read_text() if notes is not None else ""
+    with atomic_directory(out) as staging:
+        views = _write_board(run_dir, staging, name or out.name, notes_text, correlation, today)
+        _keep_unpublished_entries(out, staging)
+        pages = [out / page.relative_to(staging) for page in site.write_site(staging, views)]
+    return Published(out, pages, views)
+
+
+def _write_board(run_dir: str | os.PathLike[str], out: Path, name: str, notes_text: str, correlation: bool,
+                 today: dt.date | None) -> Views:
     report = write_report(run_dir, out / "report", correlation=correlation)
-    header = {"name": name or out.name, "version": harness.__version__,
+    header = {"name": name, "version": harness.__version__,
               "config_hash": report.manifest.get("hash", ""), "date": (today or dt.date.today()).isoformat(),
               "matrix": report.manifest["matrix"].get("name", ""), "stores": report.manifest.get("stores", {}),
               "packages": report.manifest.get("versions", {}), "notes": notes_text}
@@ -62,8 +80,20 @@ def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, nam
     atomic_write_text(out / "leaderboard.json", json.dumps(
         {**header, "tables": {key: _records(table) for key, table in report.tables.items()}}, indent=1,
         default=str))
-    pages = site.write_site(out, views)
-    return Published(out, pages, views)
+    return views
+
+
+def _keep_unpublished_entries(out: Path, staging: Path) -> None:
+    """Copy the entries of an existing board folder that publish does not write into the staging folder."""
+    if not out.is_dir():
+        return
+    for entry in out.iterdir():
+        if entry.name in PUBLISHED:
+            continue
+        if entry.is_dir():
+            shutil.copytree(entry, staging / entry.name, symlinks=True)
+        else:
+            shutil.copy2(entry, staging / entry.name, follow_symlinks=False)
 
 
 def _records(table: pd.DataFrame) -> list[dict[str, Any]]:

@@ -57,6 +57,17 @@ def test_default_trains_every_epoch_on_every_rollout():
     assert gru.best_epoch_ == 6
 
 
+def test_min_updates_raises_the_epochs_of_a_small_training_set_only():
+    """``min_updates`` ties training to data size: 20 rollouts in batches of 8 are 3 steps an epoch, so 30 steps
+    need 10 epochs; a set large enough for ``epochs`` alone keeps ``epochs``."""
+    sequences, labels = _sequences(20)
+    gru = SignalGRU(hidden_size=8, epochs=4, batch_size=8, min_updates=30).fit(sequences, labels)
+    assert gru.epochs_ == 10 and len(gru.history_["loss"]) == 10
+    assert SignalGRU(epochs=50, batch_size=16, min_updates=2000).epochs_for(180) == 167
+    assert SignalGRU(epochs=50, batch_size=16, min_updates=2000).epochs_for(1000) == 50
+    assert SignalGRU(epochs=50, batch_size=16).epochs_for(10) == 50
+
+
 def test_stepper_equals_batch_and_state_round_trips():
     sequences, labels = _sequences(12)
     grus = [SignalGRU(hidden_size=16, epochs=3).fit(sequences, labels, seed=s) for s in range(2)]

@@ -23,6 +23,18 @@ on 75-rollout training sets (scripted-noisy PyBullet pick, 4 split seeds) a
 the training data; test AUC 0.669 with early stopping, 0.718 without, against
 the summary floor's 0.659. Turn it on from about a thousand training rollouts.
 
+``min_updates`` (off by default) ties training to data size the other way: it
+raises the epochs of a small training set until the optimiser takes at least
+that many steps (the paper's 3,290 trajectories at 50 epochs took ~10,000; a
+v1 protocol's ~180 at 50 epochs take ~600). Measured with
+``benchmarks/suites/floor_study.py`` (v1 store, 3 split seeds): 2000 updates
+gave test AUC 0.541 and 0.615 on act ManiSkill and PyBullet against 0.561 and
+0.596 at the default, at 2.5x the fitting time, and barely lowered the
+training loss (0.673 against 0.675). Even an unregularised GRU at learning
+rate 1e-2 for 150 epochs stays near the base-rate loss on two of three
+signals (``benchmarks/suites/gru_fit_check.py``): on these sources the GRUs
+are limited by their signals, not by the number of updates.
+
 Training runs in float32. Inference runs in float64 (a copy of the weights),
 batched or one step at a time (:class:`StackedGRUStepper`); the two agree to
 about 1e-12, which is what lets an online monitor reproduce offline scores.
@@ -101,7 +113,7 @@ class SignalGRU:
 
     def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
-                 patience: int = 10) -> None:
+                 patience: int = 10, min_updates: int = 0) -> None:
         self.hidden_size = hidden_size
         self.epochs = epochs
         self.batch_size = batch_size
@@ -110,10 +122,12 @@ class SignalGRU:
         self.dropout = dropout
         self.validation_fraction = validation_fraction
         self.patience = patience
+        self.min_updates = min_updates
 
     def get_params(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in ("hidden_size", "epochs", "batch_size", "learning_rate",
-                                                       "weight_decay", "dropout", "validation_fraction", "patience")}
+                                                       "weight_decay", "dropout", "validation_fraction", "patience",
+                                                       "min_updates")}
 
     def fit(self, sequences: Sequence[np.ndarray], labels: Sequence[int], *, seed: int = 0) -> Self:
         """Train on per-step ``sequences`` with trajectory ``labels`` (1 = failure)."""
@@ -136,7 +150,8 @@ class SignalGRU:
         target = torch.as_tensor(labels, dtype=torch.float32)
         self.history_: dict[str, list[float]] = {"loss": [], "val_loss": []}
         best = (np.inf, 0, None)
-        for epoch in range(self.epochs):
+        self.epochs_ = self.epochs_for(len(train_rows))
+        for epoch in range(self.epochs_):
             self.model_.train()
             order = train_rows[torch.randperm(len(train_rows), generator=generator).numpy()]
             total = 0.0
@@ -163,6 +178,12 @@ class SignalGRU:
         self.model_.eval()
         self._inference = None
         return self
+
+    def epochs_for(self, n_train: int) -> int:
+        """Passes over ``n_train`` training rollouts: ``epochs``, raised so that the optimiser takes at least
+        ``min_updates`` steps (batches of ``batch_size``)."""
+        batches = math.ceil(n_train / self.batch_size)
+        return max(self.epochs, math.ceil(self.min_updates / batches))
 
     def _split(self, labels: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
         rows = np.arange(len(labels))

@@ -80,7 +80,7 @@ class SignalFusionDetector(Detector):
     GRU hyperparameters are the subclass's ``__init__`` keywords
     ``hidden_size``, ``epochs``, ``batch_size``, ``learning_rate``,
     ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience``
-    (early stopping); ``scaling`` and ``clip`` configure the
+    (early stopping) and ``min_updates``; ``scaling`` and ``clip`` configure the
     :class:`~harness.info.MetricScaler`; ``fuse`` picks the signals to fuse
     (default: all), and can change after fitting with :meth:`with_fusion`.
     """
@@ -88,6 +88,7 @@ class SignalFusionDetector(Detector):
     scaling: str
     clip: float | None
     patience: int
+    min_updates: int
     hidden_size: int
     epochs: int
     batch_size: int
@@ -120,15 +121,22 @@ class SignalFusionDetector(Detector):
     def _gru(self) -> SignalGRU:
         return SignalGRU(hidden_size=self.hidden_size, epochs=self.epochs, batch_size=self.batch_size,
                          learning_rate=self.learning_rate, weight_decay=self.weight_decay, dropout=self.dropout,
-                         validation_fraction=self.validation_fraction, patience=self.patience)
+                         validation_fraction=self.validation_fraction, patience=self.patience,
+                         min_updates=self.min_updates)
 
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
         self._check_rollouts(train)
         train = train.load()
         self._fit_signals(train, seed)
         self.scaler_ = MetricScaler(self.scaling, self.clip).fit(self._signals(train))
-        normalised = self.normalised_signals(train)
-        labels = train.labels()
+        return self.fit_grus(self.normalised_signals(train), train.labels(), seed=seed)
+
+    def fit_grus(self, normalised: list[np.ndarray], labels: np.ndarray, *, seed: int = 0) -> Self:
+        """Fit the per-signal GRUs and the fusion on already normalised training signals.
+
+        :meth:`fit` ends here; on its own it lets a study of the GRU's training options (a copy of a fitted
+        detector with other ``epochs`` or ``learning_rate``) reuse the signals instead of recomputing them.
+        """
         self.grus_ = {name: self._gru().fit([z[:, q] for z in normalised], labels, seed=seed + q)
                       for q, name in enumerate(self.signal_names)}
         self.fusion_ = MeanFusion().fit(self.signal_names, self._probabilities(normalised))

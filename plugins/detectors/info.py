@@ -41,8 +41,8 @@ class TriInfoDetector(SignalFusionDetector):
                  state_fields: Sequence[str] = ("state_emb",), unseen_source: str = "error", scaling: str = "robust",
                  clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.0, patience: int = 10, fuse: Sequence[str] | None = None,
-                 diagnosis_threshold: float = 2.0) -> None:
+                 validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0,
+                 fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window
         self.k = k
@@ -62,6 +62,7 @@ class TriInfoDetector(SignalFusionDetector):
         self.dropout = dropout
         self.validation_fraction = validation_fraction
         self.patience = patience
+        self.min_updates = min_updates
         self.fuse = None if fuse is None else tuple(fuse)
         self.diagnosis_threshold = diagnosis_threshold
         InfoSignals.of(self)  # validates metrics, window and k now

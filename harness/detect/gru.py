@@ -30,10 +30,12 @@ v1 protocol's ~180 at 50 epochs take ~600). Measured with
 ``benchmarks/suites/floor_study.py`` (v1 store, 3 split seeds): 2000 updates
 gave test AUC 0.541 and 0.615 on act ManiSkill and PyBullet against 0.561 and
 0.596 at the default, at 2.5x the fitting time, and barely lowered the
-training loss (0.673 against 0.675). Even an unregularised GRU at learning
-rate 1e-2 for 150 epochs stays near the base-rate loss on two of three
-signals (``benchmarks/suites/gru_fit_check.py``): on these sources the GRUs
-are limited by their signals, not by the number of updates.
+training loss (0.673 against 0.675). At the defaults every GRU ends near the
+base-rate loss; what holds the fit back is the learning rate and
+regularisation together with the signal, not the number of updates: an
+unregularised GRU (hidden 32, rate 1e-2, no weight decay or dropout, 150
+epochs; ``benchmarks/suites/gru_fit_check.py``) fits diffusion ManiSkill's
+signals but not two of act ManiSkill's (see leaderboards/v1/floor-study).
 
 Training runs in float32. Inference runs in float64 (a copy of the weights),
 batched or one step at a time (:class:`StackedGRUStepper`); the two agree to

@@ -87,9 +87,8 @@ def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str
             train, test, labels = split.train.load(), split.test.load(), split.test.labels()
             started = time.perf_counter()
             floor = make_detector(FLOOR).fit(train, seed=seed)
-            rows.append({"protocol": config.name, "seed": seed, "detector": FLOOR, "auc": auc_max_pooled(
-                floor.score(test), labels), "scores": max_pooled(floor.score(test)), "labels": labels,
-                "fit_s": time.perf_counter() - started})
+            rows.append(_scored(config.name, seed, FLOOR, floor.score(test), labels,
+                                fit_s=time.perf_counter() - started))
             print(f"{config.name} seed {seed} {FLOOR}: AUC {rows[-1]['auc']:.3f}", flush=True)
             default: Any = None
             for label, params in [(DEFAULT, {})] + variants:
@@ -100,17 +99,20 @@ def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str
                     model = with_grus_refit(default, params, train, seed)
                 fit_s = time.perf_counter() - started
                 loss, train_auc = training_fit(model, train)
-                rows.append({"protocol": config.name, "seed": seed, "detector": label,
-                             "auc": auc_max_pooled(model.score(test), labels), "train_loss": loss,
-                             "train_auc": train_auc, "scores": max_pooled(model.score(test)), "labels": labels,
-                             "fit_s": fit_s})
+                rows.append(_scored(config.name, seed, label, model.score(test), labels, train_loss=loss,
+                                    train_auc=train_auc, fit_s=fit_s))
                 print(f"{config.name} seed {seed} {label}: AUC {rows[-1]['auc']:.3f}, fit {fit_s:.0f} s", flush=True)
             for signal in default.signal_names:  # one GRU of the default alone: is the fusion losing a signal?
-                alone = default.with_fusion([signal])
-                rows.append({"protocol": config.name, "seed": seed, "detector": f"{DEFAULT}, {signal} alone",
-                             "auc": auc_max_pooled(alone.score(test), labels), "scores": max_pooled(alone.score(test)),
-                             "labels": labels})
+                rows.append(_scored(config.name, seed, f"{DEFAULT}, {signal} alone",
+                                    default.with_fusion([signal]).score(test), labels))
     return pd.DataFrame(rows)
+
+
+def _scored(protocol: str, seed: int, detector: str, scores: list[np.ndarray], labels: np.ndarray,
+            **extra: float) -> dict[str, Any]:
+    """One study row: the test AUC, the max-pooled scores and labels (for the paired gap) and ``extra``."""
+    return {"protocol": protocol, "seed": seed, "detector": detector, "auc": auc_max_pooled(scores, labels),
+            "scores": max_pooled(scores), "labels": labels, **extra}
 
 
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:

@@ -40,8 +40,13 @@ def main(version: Annotated[Optional[bool], typer.Option(
 @app.command("list")
 def list_plugins(
     kind: Annotated[Optional[str], typer.Argument(help="detectors, envs or policies (default: all)")] = None,
+    id_pattern: Annotated[Optional[str], typer.Option("--id", help="Only ids matching this glob, e.g. 'tri-info*' "
+                                                                   "or 'maniskill:*'.")] = None,
 ) -> None:
-    """Show registered plugins with their status, requirements and source."""
+    """Show registered plugins with their status, source (the package that registered them), summary and, on a
+    terminal of 140 columns or more, requirements."""
+    from fnmatch import fnmatchcase
+
     from harness.registry import KINDS, default_registry
 
     registry = default_registry()
@@ -49,17 +54,20 @@ def list_plugins(
         raise typer.BadParameter(f"kind must be one of {', '.join(KINDS)}", param_hint="KIND")
     for shown in [kind] if kind else KINDS:
         table = Table(title=shown, title_justify="left", expand=False)
-        for column in ("id", "status", "requires", "source", "summary"):
+        wide = console.width >= 140  # below that, requirements would wrap every row over several lines
+        for column in ("id", "status", "source", "summary", *(["requires"] if wide else [])):
             table.add_column(column, overflow="fold")
-        entries = registry.entries(shown)
+        entries = [e for e in registry.entries(shown) if id_pattern is None or fnmatchcase(e.id, id_pattern)]
         for entry in entries:
             requires = ", ".join(entry.spec.requires + tuple(f"pkg:{d}" for d in entry.spec.dependencies))
             status = entry.status if not entry.conflicts else f"conflict: also from {'; '.join(entry.conflicts)}"
             if entry.error:
                 status = f"broken: {entry.error}"
-            table.add_row(entry.id, status, requires or "-", entry.source, entry.spec.summary)
+            source = " ".join(entry.distribution) if entry.distribution else entry.source
+            table.add_row(*map(escape, (entry.id, status, source, entry.spec.summary, *([requires or "-"] if wide else []))))
         if not entries:
-            table.add_row("(none registered)", "", "", "", "")
+            table.add_row("(none registered)" if id_pattern is None else f"(no id matches {id_pattern!r})",
+                          *[""] * (len(table.columns) - 1))
         console.print(table)
     broken = [b for b in registry.broken() if kind is None or b.kind in (None, kind)]
     if broken:
@@ -73,13 +81,18 @@ def list_plugins(
 
 @app.command()
 def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory.")]) -> None:
-    """Summarise a rollout store: episodes and success rate per source, dimensions, failure modes, embeddings."""
+    """Summarise a rollout store: episodes and success rate per source, dimensions, failure modes, embeddings.
+
+    "failed episodes by mode" counts the failed episodes by their labelled failure mode (an injected mode that
+    took effect; "unlabelled" for natural failures); injected episodes that still succeeded are not in it.
+    """
     from harness.data import STEP_FIELDS, RolloutStore
     from harness.data.summary import summarize
 
     summaries = summarize(RolloutStore(store).read())
     table = Table(title=f"{store}: {sum(s.episodes for s in summaries)} episodes", title_justify="left")
-    for column in ("policy", "env", "domain", "episodes", "success", "mean T", "failure modes", "embeddings"):
+    for column in ("policy", "env", "domain", "episodes", "success", "mean T", "failed episodes by mode",
+                   "embeddings"):
         table.add_column(column, overflow="fold")
     for s in summaries:
         modes = ", ".join(f"{mode} {n}" for mode, n in s.failure_modes.items()) or "-"
@@ -94,6 +107,21 @@ def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory
         shapes = ("x".join(map(str, s.shapes[f])) if f in s.shapes else "-" for f in fields)
         dims.add_row(escape(s.policy), escape(s.env), *shapes)
     console.print(dims)
+
+
+@app.command("check")
+def check_command(detector: Annotated[str, typer.Argument(help="A registered detector id.")],
+                  seed: Annotated[int, typer.Option(help="Seed of the synthetic data and the fits.")] = 0) -> None:
+    """Run the detector conformance suite (harness.testing.check_detector) and say what passed."""
+    from harness.testing import check_detector
+
+    try:
+        passed = check_detector(detector, seed=seed)
+    except AssertionError as error:
+        console.print(f"[red]{escape(detector)} fails: {escape(str(error))}[/red]")
+        raise typer.Exit(1) from None
+    console.print(f"{escape(detector)} passes all {len(passed)} conformance checks: "
+                  + ", ".join(name.removeprefix("check_") for name in passed))
 
 
 @app.command("import-lerobot")
@@ -214,6 +242,9 @@ def collect_command(
         "--full-length", help="Run every episode to the task's step limit instead of ending it at success; "
                               "the label is then whether the task succeeded at any step.")] = False,
     timeout: Annotated[float, typer.Option(help="Seconds per episode before its worker is killed.")] = 300.0,
+    max_steps: Annotated[Optional[int], typer.Option(
+        help="Step limit of every episode (default: the task's own, shown by `failbench list envs`).",
+        min=1)] = None,
 ) -> None:
     """Collect rollouts in parallel into a store; rerun the same command to resume (no duplicates, no gaps)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -238,7 +269,8 @@ def collect_command(
         try:
             summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
                               executor=executor, address=address, timeout_s=timeout,
-                              env_options={"obs_mode": obs_mode, "terminate_on_success": not full_length},
+                              env_options={"obs_mode": obs_mode, "terminate_on_success": not full_length,
+                                           **({"max_steps": max_steps} if max_steps else {})},
                               progress=report)
         except ValueError as error:
             console.print(f"[red]error:[/red] {escape(str(error))}")
@@ -256,11 +288,19 @@ def run_command(
     workers: Annotated[int, typer.Option(help="Cells run at once (worker processes, or Ray tasks in flight).")] = 1,
     address: Annotated[str | None, typer.Option(help="Ray cluster address (ray executor only; default: a new "
                                                      "local cluster).")] = None,
+    rerun: Annotated[Optional[list[str]], typer.Option(
+        help="Run this detector's finished cells again (an id or a variant label; repeatable; 'all' for every "
+             "cell). Cells of changed plugin code rerun without it.")] = None,
 ) -> None:
-    """Run every unfinished cell of a protocol matrix: protocol x detector x parameters x seed."""
+    """Run every unfinished cell of a protocol matrix: protocol x detector x parameters x seed.
+
+    A cell is keyed by its configuration, its episodes and the code behind it (the detector plugin's
+    distribution, version and source, and failbench's), so a changed plugin reruns its cells only.
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from harness.protocols import EXECUTORS, MatrixError, load_matrix, run_matrix
+    from harness.report.terminal import cells_table
 
     try:
         parsed = load_matrix(matrix)
@@ -273,13 +313,22 @@ def run_command(
                   console=console) as bar:
         task = bar.add_task("cells", total=None)
 
+        ran: list[dict] = []
+
         def report(done: int, total: int, result: dict) -> None:
+            ran.append(result)
             bar.update(task, completed=done, total=total,
                        description=escape(f"{result['protocol']} / {result['detector']} / seed {result['seed']}: "
                                           f"{result['status']}"))
 
-        summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address,
-                             progress=report)
+        try:
+            summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address,
+                                 rerun=rerun or (), progress=report)
+        except MatrixError as error:
+            console.print(f"[red]{error}[/red]")
+            raise typer.Exit(2) from None
+    if ran:
+        console.print(cells_table(ran))
     console.print(f"{summary.total} cells: {summary.skipped} already finished, ran "
                   f"{sum(summary.counts.values())} ({', '.join(f'{n} {s}' for s, n in sorted(summary.counts.items()))})"
                   f" in {summary.wall_s:.1f} s -> {out}")
@@ -294,6 +343,7 @@ def report_command(
 ) -> None:
     """Tables (CSV) and figures (PNG) of a run: BA curves, AUC, alpha, sensitivity, ablations, latency, modes."""
     from harness.report import RunDirectoryError, write_report
+    from harness.report.terminal import headline_tables
 
     try:
         report = write_report(run_dir, out, correlation=correlation, progress=_progress)
@@ -301,7 +351,10 @@ def report_command(
         console.print(f"[red]{error}[/red]")
         raise typer.Exit(2) from None
     folder = out or run_dir / "report"
-    console.print(f"{len(report.files['csv'])} tables and {len(report.files['png'])} figures -> {folder}")
+    for table in headline_tables(report.tables):
+        console.print(table)
+    empty = f" (no rows, not written: {', '.join(report.files['empty'])})" if report.files["empty"] else ""
+    console.print(f"{len(report.files['csv'])} tables{empty} and {len(report.files['png'])} figures -> {folder}")
 
 
 @app.command("publish")

@@ -62,6 +62,9 @@ class PluginSpec:
         floor: for a detector, the id of its sanity floor: a simpler detector on the same information
             that it must do at least as well as (``tri-info``'s is ``tri-info-summary``). The report
             compares the two on every protocol where both ran and flags where the floor is higher.
+        code: for a detector, the modules or packages whose source its scores depend on (default: the
+            package of ``target``). Their hash is part of every cell's key, so edited code never reuses
+            the results of the old code (see :mod:`harness.provenance`).
     """
 
     id: str
@@ -71,6 +74,7 @@ class PluginSpec:
     summary: str = ""
     defaults: dict[str, Any] = field(default_factory=dict)
     floor: str | None = None
+    code: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id or self.id != self.id.strip():
@@ -79,6 +83,7 @@ class PluginSpec:
             raise ValueError(f"plugin {self.id!r}: target must look like 'module:attribute', got {self.target!r}")
         object.__setattr__(self, "requires", tuple(self.requires))
         object.__setattr__(self, "dependencies", tuple(self.dependencies))
+        object.__setattr__(self, "code", tuple(self.code))
 
 
 @hookspec

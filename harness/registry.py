@@ -22,6 +22,7 @@ import pluggy
 from harness import plugins as hookspecs
 from harness.errors import DuplicatePluginError, PluginUnavailableError, UnknownPluginError
 from harness.plugins import ENTRY_POINT_GROUP, KIND_HOOKS, PROJECT_NAME, PluginSpec
+from harness.provenance import Provenance, default_code, source_hash
 
 KINDS: tuple[str, ...] = tuple(KIND_HOOKS)
 _SINGULAR = {"detectors": "detector", "envs": "environment", "policies": "policy"}
@@ -29,13 +30,18 @@ _SINGULAR = {"detectors": "detector", "envs": "environment", "policies": "policy
 
 @dataclass
 class RegistryEntry:
-    """One id of one kind, with where it came from and whether it can be made."""
+    """One id of one kind, with where it came from and whether it can be made.
+
+    ``distribution`` is the installed package (name, version) whose entry point registered it; None for a
+    plugin registered at run time with :meth:`Registry.register`.
+    """
 
     kind: str
     spec: PluginSpec
     source: str
     conflicts: list[str] = field(default_factory=list)
     error: str | None = None
+    distribution: tuple[str, str] | None = None
 
     @property
     def id(self) -> str:
@@ -55,6 +61,11 @@ class RegistryEntry:
         missing = self.missing_dependencies()
         return f"missing: {', '.join(missing)}" if missing else "ok"
 
+    def provenance(self) -> Provenance:
+        """The distribution, version and source hash of the code behind this id (see :mod:`harness.provenance`)."""
+        name, version = self.distribution or (None, None)
+        return Provenance(name, version, source_hash(self.spec.code or default_code(self.spec.target)))
+
 
 @dataclass(frozen=True)
 class BrokenPlugin:
@@ -72,6 +83,7 @@ class Registry:
         self._group = entry_point_group
         self._entries: dict[str, dict[str, RegistryEntry]] = {kind: {} for kind in KINDS}
         self._broken: list[BrokenPlugin] = []
+        self._distributions: dict[str, tuple[str, str]] = {}
         self._loaded = False
 
     # -- loading ------------------------------------------------------------------------------
@@ -90,6 +102,9 @@ class Registry:
 
     def _load_entry_point(self, manager: pluggy.PluginManager, entry_point: importlib.metadata.EntryPoint) -> None:
         source = _describe_entry_point(entry_point)
+        dist = getattr(entry_point, "dist", None)
+        if dist is not None:
+            self._distributions[source] = (dist.name, dist.version)
         try:
             plugin = entry_point.load()
             manager.register(plugin, name=source)
@@ -119,7 +134,7 @@ class Registry:
         if existing is not None:
             existing.conflicts.append(source)
             return existing
-        entry = RegistryEntry(kind, spec, source)
+        entry = RegistryEntry(kind, spec, source, distribution=self._distributions.get(source))
         self._entries[kind][spec.id] = entry
         return entry
 

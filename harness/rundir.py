@@ -2,8 +2,10 @@
 
 Layout::
 
-    RUN_DIR/matrix.json                 the validated matrix, its hash, versions, store fingerprints
-    RUN_DIR/cells/<key>/result.json     status, metrics per α (and native rules), sizes, timings, versions
+    RUN_DIR/matrix.json                 the validated matrix, its hash, versions, store fingerprints, and
+                                        the plugin provenance (distribution, version, code hash) per detector
+    RUN_DIR/cells/<key>/result.json     status, metrics per α (and native rules), sizes, timings, versions,
+                                        provenance (the plugin's and failbench's code the key was made from)
     RUN_DIR/cells/<key>/scores.parquet  episode_id, label, per-step test scores
     RUN_DIR/summary.json                counts by status and the wall time of the last run
 

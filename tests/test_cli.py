@@ -42,6 +42,17 @@ def test_list_shows_every_kind():
     assert "envs" in _invoke("list", "envs") and "policies" not in _invoke("list", "envs")
 
 
+def test_list_filters_by_id_and_fits_a_narrow_terminal():
+    result = runner.invoke(app, ["list", "detectors", "--id", "tri-info*"], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    rows = [line for line in result.output.splitlines() if line.startswith("│")]
+    ids = [line.split("│")[1].strip() for line in rows if line.split("│")[1].strip()]
+    assert ids == ["tri-info", "tri-info-8", "tri-info-summary"]
+    assert len(rows) <= 3 * len(ids) and max(len(line) for line in result.output.splitlines()) <= 80
+    assert f"failbench {harness.__version__}" in result.output and "requires" not in result.output
+    assert "requires" in _invoke("list", "detectors", "--id", "var")  # a wide terminal has room for them
+
+
 def test_list_rejects_an_unknown_kind():
     result = runner.invoke(app, ["list", "robots"])
     assert result.exit_code == 2 and "kind must be one of" in result.output

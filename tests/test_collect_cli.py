@@ -139,3 +139,14 @@ def test_a_source_is_not_resumed_with_other_env_options(tmp_path):
     assert other.returncode == 2
     assert "collected with env options" in other.stdout and "terminate_on_success" in other.stdout
     assert len(RolloutStore(out)) == 2
+
+
+def test_max_steps_sets_the_horizon_and_a_source_keeps_its_own(tmp_path):
+    out = tmp_path / "store"
+    long = _run(_collect_command(out, "--policy", "scripted", "--episodes", "2", "--workers", "1", "--full-length",
+                                 "--max-steps", "70"))
+    assert long.returncode == 0, long.stdout + long.stderr
+    assert list(RolloutStore(out).read().lengths()) == [70, 70]  # past the task's own 50
+    other = _run(_collect_command(out, "--policy", "scripted", "--episodes", "3", "--workers", "1", "--full-length"))
+    assert other.returncode == 2 and "max_steps" in other.stdout  # no mixing of horizons in one source
+    assert len(RolloutStore(out)) == 2

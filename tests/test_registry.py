@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,10 +14,11 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 import harness
-from harness.data import Rollout, RolloutSet
+from harness.data import Rollout, RolloutSet, RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.errors import DuplicatePluginError, PluginUnavailableError, UnknownPluginError
 from harness.plugins import PluginSpec
+from harness.provenance import default_code, source_hash
 from harness.registry import Registry
 from harness.testing import check_detector
 
@@ -171,3 +174,122 @@ def test_listing_plugins_imports_no_heavy_dependency(installed):
     result = _run([], installed, "toy", code=code)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"
+
+
+STALE_MATRIX = """name = "stale"
+seeds = [0]
+alphas = [0.2]
+
+[stores]
+main = "store"
+
+[[protocols]]
+name = "id"
+kind = "in-domain"
+store = "main"
+source = { policy = "a" }
+
+[[detectors]]
+id = "action-jerk"
+
+[[detectors]]
+id = "var"
+params = { hidden_size = 8, epochs = 2 }
+"""
+
+
+def _negated_example(tmp_path: Path) -> Path:
+    """Version 0.2.0 of the example plugin, whose scores are negated, pip-installed into its own folder."""
+    source = tmp_path / "example-0.2.0"
+    shutil.copytree(DISTS / "example", source, ignore=shutil.ignore_patterns("build", "*.egg-info"))
+    pyproject = source / "pyproject.toml"
+    pyproject.write_text(pyproject.read_text().replace('version = "0.1.0"', 'version = "0.2.0"'))
+    detector = source / "failbench_example" / "detector.py"
+    negated = detector.read_text().replace("return [_running_mean(", "return [-_running_mean(")
+    assert negated != detector.read_text()
+    detector.write_text(negated)
+    target = tmp_path / "site-0.2.0"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-deps",
+                    "--no-build-isolation", "--no-index", "--target", str(target), str(source)], check=True,
+                   capture_output=True)
+    return target
+
+
+def _failbench(site: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(site), "COLUMNS": "200"}
+    return subprocess.run([str(FAILBENCH), *args], capture_output=True, text=True, env=env, timeout=600)
+
+
+def _cells(run: Path) -> dict[str, dict]:
+    results = [json.loads(path.read_text()) for path in sorted(run.glob("cells/*/result.json"))]
+    assert len({r["detector"] for r in results}) == len(results), "one result per detector"
+    return {r["detector"]: r for r in results}
+
+
+def test_a_changed_plugin_reruns_its_cells_and_only_its_cells(tmp_path, installed):
+    """The stale-results scenario: plugin 0.1.0 runs, 0.2.0 (negated scores) is installed, the run is repeated."""
+    store = RolloutStore(tmp_path / "store", create=True)
+    store.extend(make_synthetic_rollouts(60, seed=0, policy="a", length=(30, 40)))
+    matrix, run = tmp_path / "matrix.toml", tmp_path / "run"
+    matrix.write_text(STALE_MATRIX)
+    checked = _failbench(installed["example"], "check", "action-jerk")
+    assert checked.returncode == 0 and "action-jerk passes all 9 conformance checks" in checked.stdout
+    first = _failbench(installed["example"], "run", str(matrix), "--out", str(run))
+    assert first.returncode == 0, first.stdout + first.stderr
+    before = _cells(run)
+    auc = before["var"]["metrics"]["0.2"]
+    assert f"{auc['auc']:.3f} [{auc['auc_ci'][0]:.3f}, {auc['auc_ci'][1]:.3f}]" in first.stdout  # the AUC table
+    assert before["action-jerk"]["provenance"]["plugin"]["version"] == "0.1.0"
+    assert before["var"]["provenance"]["plugin"]["distribution"] == "failbench"
+
+    changed = _negated_example(tmp_path)
+    second = _failbench(changed, "run", str(matrix), "--out", str(run))
+    assert second.returncode == 0, second.stdout + second.stderr
+    assert "2 cells: 1 already finished, ran 1 (1 ok)" in second.stdout
+    after = _cells(run)  # the 0.1.0 cell is gone, not reported beside the new one
+    assert after["var"] == before["var"]
+    new, old = after["action-jerk"], before["action-jerk"]
+    assert new["cell"] != old["cell"] and new["provenance"]["plugin"]["version"] == "0.2.0"
+    assert new["metrics"]["0.2"]["auc"] != old["metrics"]["0.2"]["auc"]
+
+    forced = _failbench(changed, "run", str(matrix), "--out", str(run), "--rerun", "var")
+    assert "2 cells: 1 already finished, ran 1 (1 ok)" in forced.stdout, forced.stdout + forced.stderr
+    assert _cells(run)["var"]["cell"] == before["var"]["cell"]
+    typo = _failbench(changed, "run", str(matrix), "--out", str(run), "--rerun", "vra")
+    assert typo.returncode == 2 and "rerun names ['vra'], which the matrix does not run" in typo.stdout
+
+    published = _failbench(changed, "publish", str(run), "--out", str(tmp_path / "board"))
+    assert published.returncode == 0, published.stdout + published.stderr
+    board = json.loads((tmp_path / "board" / "leaderboard.json").read_text())
+    assert board["plugins"]["failbench-example"] == "0.2.0" and "failbench" in board["plugins"]
+    assert "`failbench-example` 0.2.0" in (tmp_path / "board" / "README.md").read_text()
+
+
+def test_source_hash_follows_the_code_not_its_location(tmp_path, monkeypatch):
+    for copy in ("here", "there"):
+        package = tmp_path / copy / "hashed_pkg"
+        (package / "inner").mkdir(parents=True)
+        (package / "__init__.py").write_text("")
+        (package / "inner" / "model.py").write_text("SCALE = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "here"))
+    here = source_hash(["hashed_pkg"])
+    monkeypatch.setattr(sys, "path", [str(tmp_path / "there")] + [p for p in sys.path if "here" not in p])
+    assert source_hash(["hashed_pkg"]) == here  # same files elsewhere: same hash
+    (tmp_path / "there" / "hashed_pkg" / "inner" / "model.py").write_text("SCALE = -1\n")
+    assert source_hash(["hashed_pkg"]) != here  # a submodule edited: another hash
+    with pytest.raises(ModuleNotFoundError, match="no_such_module_anywhere"):
+        source_hash(["no_such_module_anywhere"])
+
+
+def test_provenance_names_the_distribution_and_the_declared_code(monkeypatch, installed):
+    registry = _registry_with(monkeypatch, installed, "example")
+    example = registry.entry("detectors", "action-jerk").provenance()
+    assert (example.distribution, example.version) == ("failbench-example", "0.1.0")
+    assert example.code == source_hash(["failbench_example"])  # the default: the target's package
+    builtin = registry.entry("detectors", "var")
+    assert builtin.spec.code == ("plugins.detectors.scores",)
+    assert builtin.provenance().distribution == "failbench"
+    registry.register("detectors", PluginSpec("at-run-time", "plugins.detectors.scores:ActionScoreDetector"))
+    runtime = registry.entry("detectors", "at-run-time").provenance()
+    assert runtime.distribution is None and runtime.code == source_hash(["plugins.detectors"])
+    assert default_code("failbench_toy_impl:Distance") == ("failbench_toy_impl",)

@@ -117,7 +117,12 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     window = report.tables["sensitivity_window"]
     assert set(window["window"]) == {10, 20} and set(window["detector_id"]) == {"tri-info"}
     assert set(window["metrics"]) == {",".join(TRIPLET)}  # gru[h_a] at W=10 is not averaged into the triplet's line
-    assert report.tables["sensitivity_k"].empty  # k was not swept
+    assert report.tables["sensitivity_k"].empty  # k was not swept: no empty CSV, named in the index instead
+    assert "sensitivity_k" in index["files"]["empty"] and not (tmp_path / "report" / "sensitivity_k.csv").exists()
+    assert "sensitivity_window.csv" in index["files"]["csv"]
+    plugins = report.tables["plugins"].set_index("detector")
+    assert set(plugins.index) == set(status["detector"]) and set(plugins["distribution"]) == {"failbench"}
+    assert plugins.loc["stac", "code"] != plugins.loc["tri-info[window=10]", "code"]  # each built-in its own module
     layout = report.tables["logreg_vs_gru"]
     assert set(zip(layout["model"], layout["setting"])) == {("LogReg", "ID"), ("LogReg", "OOD"), ("GRU", "ID"),
                                                              ("GRU", "OOD")}
@@ -226,6 +231,10 @@ def test_cli_report_publish_and_dashboard(run, tmp_path):
     runner = CliRunner()
     result = runner.invoke(app, ["report", str(run), "--out", str(tmp_path / "r"), "--no-correlation"])
     assert result.exit_code == 0, result.output
+    assert "AUC (max-pooled), mean over seeds" in result.output and "no rows, not written: " in result.output
+    auc = write_report(run, tmp_path / "again", correlation=False).tables["auc"]
+    first = auc.iloc[0]
+    assert f"{first['auc_mean']:.3f}" in result.output  # the numbers, not only file counts
     assert (tmp_path / "r" / "auc.csv").exists() and not (tmp_path / "r" / "correlation_main.csv").exists()
     result = runner.invoke(app, ["dashboard", str(run), "--gallery", "2", "--out", str(tmp_path / "d")])
     assert result.exit_code == 0, result.output

@@ -73,7 +73,8 @@ def _write_board(run_dir: str | os.PathLike[str], out: Path, name: str, notes_te
     header = {"name": name, "version": harness.__version__,
               "config_hash": report.manifest.get("hash", ""), "date": (today or dt.date.today()).isoformat(),
               "matrix": report.manifest["matrix"].get("name", ""), "stores": report.manifest.get("stores", {}),
-              "packages": report.manifest.get("versions", {}), "notes": notes_text}
+              "packages": report.manifest.get("versions", {}), "plugins": _plugins(report.tables["plugins"]),
+              "notes": notes_text}
     views = build_views(report, header)
     atomic_write_text(out / "README.md", views.markdown())
     atomic_write_text(out / "leaderboard.csv", report.tables["auc"].to_csv(index=False))
@@ -81,6 +82,12 @@ def _write_board(run_dir: str | os.PathLike[str], out: Path, name: str, notes_te
         {**header, "tables": {key: _records(table) for key, table in report.tables.items()}}, indent=1,
         default=str))
     return views
+
+
+def _plugins(table: pd.DataFrame) -> dict[str, str]:
+    """The plugin distributions behind the board, with their versions: what a citation of it names."""
+    known = table.dropna(subset=["distribution"])
+    return dict(sorted(zip(known["distribution"], known["version"])))
 
 
 def _keep_unpublished_entries(out: Path, staging: Path) -> None:

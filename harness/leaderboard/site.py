@@ -51,6 +51,9 @@ def _page(views: Views, title: str, sections: list[Section], figures: list[str],
              f"<nav><a href='{up}index.html'>leaderboard</a></nav><h1>{_e(title)}</h1>",
              f"<p class='meta'>failbench {_e(h['version'])} · matrix <code>{_e(h['matrix'])}</code> · config hash "
              f"<code>{_e(h['config_hash'])}</code> · published {_e(h['date'])}</p>"]
+    if h.get("plugins"):
+        parts.append("<p class='meta'>plugins: " + ", ".join(f"<code>{_e(name)}</code> {_e(version)}"
+                                                          for name, version in h["plugins"].items()) + "</p>")
     if navigation:
         if h.get("notes"):
             parts.append(f"<section class='notes'>{MarkdownIt('commonmark').enable('table').render(h['notes'])}"

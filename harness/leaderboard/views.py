@@ -10,6 +10,7 @@ import pandas as pd
 from harness.report import Report, slug
 from harness.report.frame import RULE_NAMES
 from harness.report.tables import mean_std_pivot
+from harness.report.terminal import MISSING
 
 
 @dataclass(frozen=True)
@@ -26,10 +27,11 @@ class Section:
         return table.round(3)
 
     def markdown(self) -> str:
-        return self.rows().to_markdown(index=False)
+        rows = self.rows()
+        return rows.astype(object).where(rows.notna(), MISSING).to_markdown(index=False)
 
     def html(self) -> str:
-        return self.rows().to_html(classes="board", border=0, na_rep="–", escape=True, index=False)
+        return self.rows().to_html(classes="board", border=0, na_rep=MISSING, escape=True, index=False)
 
 
 @dataclass(frozen=True)
@@ -177,6 +179,8 @@ class Views:
                  f"published {h['date']}", "",
                  "Stores: " + ", ".join(f"`{name}` ({fingerprint})" for name, fingerprint in h["stores"].items()),
                  ""]
+        if h.get("plugins"):
+            lines += ["Plugins: " + ", ".join(f"`{name}` {version}" for name, version in h["plugins"].items()), ""]
         if h.get("notes"):
             lines += [h["notes"].strip(), ""]
         for section in self.sections():

@@ -99,8 +99,12 @@ def versions() -> dict[str, str]:
     return out
 
 
-def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
-    """Run ``cell`` on the stored ``rollouts`` (the protocol's store); never raises for a detector's failure."""
+def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, Any] | None = None) -> CellOutcome:
+    """Run ``cell`` on the stored ``rollouts`` (the protocol's store); never raises for a detector's failure.
+
+    ``provenance`` (the plugin's distribution, version and code hash, and failbench's core code hash, as the
+    cell's key holds them) is recorded in the result.
+    """
     from harness import make_detector
 
     protocol = cell.protocol.protocol()
@@ -109,6 +113,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str) -> CellOutcome:
         "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
         "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
         "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": _declared_floor(cell),
+        "provenance": provenance or {},
     }
     cache = default_cache()
     lookups = (cache.hits, cache.misses)

@@ -199,11 +199,18 @@ class Cell:
     seed: int
     alphas: tuple[float, ...]
 
-    def key(self, store_fingerprint: str) -> str:
-        """A content key: the same configuration on the same stored episodes gives the same key."""
+    @property
+    def slot(self) -> tuple[str, str, int]:
+        """What a run folder holds one result for: (protocol, detector label, seed). A cell of another key in
+        the same slot is an older configuration, episodes or code, and is superseded."""
+        return self.protocol.name, self.detector_label, self.seed
+
+    def key(self, store_fingerprint: str, provenance: dict[str, Any]) -> str:
+        """A content key: the same configuration on the same stored episodes, run by the same code (the
+        detector plugin's and failbench's, as :mod:`harness.provenance` hashes them), gives the same key."""
         text = json.dumps({"protocol": self.protocol.model_dump(mode="json"), "detector": self.detector_id,
                            "params": self.params, "seed": self.seed, "alphas": list(self.alphas),
-                           "store": store_fingerprint}, sort_keys=True, default=str)
+                           "store": store_fingerprint, "provenance": provenance}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -2,9 +2,15 @@
 
 The run directory's layout, and its readers, are :mod:`harness.rundir`.
 
-A cell's key hashes its configuration and the fingerprint of its store's
-episodes, so rerunning skips cells that finished (``ok`` or ``n/a``) and
-reruns cells that errored or whose episodes changed. Each cell directory is
+A cell's key hashes its configuration, the fingerprint of its store's
+episodes and the provenance of the code that computes it (the detector
+plugin's distribution, version and source hash, and failbench's core source
+hash: :mod:`harness.provenance`), so rerunning skips cells that finished
+(``ok`` or ``n/a``) and reruns cells that errored, whose episodes changed or
+whose code changed; ``rerun`` names detectors to rerun anyway. A run folder
+holds one result per (protocol, detector label, seed): once a cell is
+written, an older cell of the same slot (another configuration, episodes or
+code) is removed, so no report mixes results of old code with new. Each cell directory is
 written atomically by the driver (workers return their outcome), so an
 interrupted run leaves whole cells only and a Ray worker on another machine
 needs read access to the stores but no write access to RUN_DIR.
@@ -21,9 +27,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Collection, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -38,7 +45,9 @@ import pyarrow.parquet as pq
 from harness.atomic import atomic_directory, atomic_write_text
 from harness.data import RolloutStore
 from harness.protocols.cells import FINISHED, CellOutcome, run_cell, versions
-from harness.protocols.matrix import Cell, Matrix, expand
+from harness.protocols.matrix import Cell, Matrix, MatrixError, expand
+from harness.provenance import CORE_CODE, source_hash
+from harness.registry import default_registry
 from harness.rundir import (CELLS_DIR, MATRIX_FILE, RESULT_FILE, SCORES_FILE, SUMMARY_FILE, cell_dir, read_result,
                             read_results)
 
@@ -53,6 +62,8 @@ class Task:
     key: str
     store: Path
     out: Path
+    provenance: dict[str, Any]
+    superseded: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -76,7 +87,7 @@ def store_fingerprint(store: RolloutStore) -> str:
 def execute_task(task: Task) -> CellOutcome:
     """Run one cell on its store's episodes with one torch thread (in whichever process executes it)."""
     with _one_torch_thread():
-        return run_cell(task.cell, RolloutStore(task.store).read(), task.key)
+        return run_cell(task.cell, RolloutStore(task.store).read(), task.key, task.provenance)
 
 
 @contextmanager
@@ -110,26 +121,68 @@ def _scores_table(columns: dict[str, list[Any]]) -> pa.Table:
     return pa.table({name: pa.array(values[name], kind) for name, kind in _COLUMN_TYPES.items()})
 
 
-def plan(matrix: Matrix, out: Path) -> tuple[list[Task], int]:
-    """The tasks still to run, and how many cells already finished."""
+def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[Task], int]:
+    """The tasks still to run, and how many cells already finished.
+
+    ``rerun`` names detectors (ids or labels) whose finished cells run again; ``"all"`` reruns every cell.
+    """
+    _check_rerun(matrix, rerun)
     fingerprints = {name: store_fingerprint(RolloutStore(matrix.store_path(name))) for name in matrix.stores}
+    provenance = _provenance(matrix)
+    by_slot = _keys_by_slot(out)
     tasks, done = [], 0
     for cell in expand(matrix):
-        key = cell.key(fingerprints[cell.protocol.store])
+        key = cell.key(fingerprints[cell.protocol.store], provenance[cell.detector_id])
+        superseded = tuple(k for k in by_slot.get(cell.slot, ()) if k != key)
         previous = read_result(out, key)
-        if previous is not None and previous["status"] in FINISHED:
+        chosen = bool({"all", cell.detector_id, cell.detector_label} & set(rerun))
+        if previous is not None and previous["status"] in FINISHED and not chosen:
             done += 1
+            _remove_cells(out, superseded)
             continue
-        tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out))
+        tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out, provenance[cell.detector_id],
+                          superseded))
     _write_json(out / MATRIX_FILE, {"matrix": matrix.model_dump(mode="json"), "hash": matrix.config_hash(),
-                                      "stores": fingerprints, "versions": versions()})
+                                      "stores": fingerprints, "versions": versions(),
+                                      "provenance": {detector: p["plugin"] for detector, p in provenance.items()}})
     return tasks, done
 
 
+def _check_rerun(matrix: Matrix, rerun: Collection[str]) -> None:
+    known = {"all"} | {d.id for d in matrix.detectors} | {label for d in matrix.detectors for label, _ in d.variants()}
+    unknown = sorted(set(rerun) - known)
+    if unknown:
+        raise MatrixError(f"rerun names {unknown}, which the matrix does not run; its detectors: "
+                         f"{sorted(known - {'all'})} (or 'all')")
+
+
+def _provenance(matrix: Matrix) -> dict[str, dict[str, Any]]:
+    """Per detector id of the matrix, the code its cells are keyed by: the plugin's and failbench's core."""
+    core = source_hash(CORE_CODE)
+    registry = default_registry()
+    return {d.id: {"plugin": registry.entry("detectors", d.id).provenance().as_dict(), "core": core}
+            for d in matrix.detectors}
+
+
+def _keys_by_slot(out: Path) -> dict[tuple[str, str, int], list[str]]:
+    """The keys of the cells already in ``out``, by (protocol, detector label, seed)."""
+    slots: dict[tuple[str, str, int], list[str]] = {}
+    for result in read_results(out):
+        slots.setdefault((result["protocol"], result["detector"], result["seed"]), []).append(result["cell"])
+    return slots
+
+
+def _remove_cells(out: Path, keys: Iterable[str]) -> None:
+    for key in keys:
+        shutil.rmtree(cell_dir(out, key), ignore_errors=True)
+
+
 def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "local", workers: int = 1,
-               address: str | None = None,
+               address: str | None = None, rerun: Collection[str] = (),
                progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> RunSummary:
     """Run every unfinished cell of ``matrix`` into ``out``; ``progress(done, total, result)`` after each cell.
+
+    ``rerun`` names detectors (ids or labels, or ``"all"``) whose finished cells run again.
 
     ``address`` is the Ray cluster for ``executor="ray"`` (``"auto"``, ``"ray://host:10001"``; ``None``: the
     cluster this process already joined, else a new local one).
@@ -143,11 +196,12 @@ def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "
     out = Path(out)
     (out / CELLS_DIR).mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    tasks, done = plan(matrix, out)
+    tasks, done = plan(matrix, out, rerun)
     counts: dict[str, int] = {}
     outcomes = _ray_outcomes(tasks, workers, address) if executor == "ray" else _local_outcomes(tasks, workers)
     for index, (task, outcome) in enumerate(outcomes, start=1):
         write_cell(cell_dir(out, task.key), outcome)
+        _remove_cells(out, task.superseded)
         status = outcome.result["status"]
         counts[status] = counts.get(status, 0) + 1
         if progress is not None:

@@ -25,6 +25,7 @@ from harness.report import figures, tables
 from harness.report.frame import (
     RunDirectoryError,
     cells_frame,
+    plugins_frame,
     read_run,
     rollouts_frame,
     status_frame,
@@ -45,7 +46,7 @@ class Report:
 
     tables: dict[str, pd.DataFrame]
     manifest: dict[str, Any]
-    files: dict[str, list[str]] = field(default_factory=lambda: {"csv": [], "png": []})
+    files: dict[str, list[str]] = field(default_factory=lambda: {"csv": [], "png": [], "empty": []})
 
 
 def build_tables(run_dir: str | os.PathLike[str]) -> Report:
@@ -55,6 +56,7 @@ def build_tables(run_dir: str | os.PathLike[str]) -> Report:
     rollouts = rollouts_frame(run_dir, results)
     built = {
         "status": status_frame(results),
+        "plugins": plugins_frame(results),
         "auc": tables.auc_table(cells),
         "alpha": tables.alpha_table(cells),
         "ba_curves": tables.ba_curve_table(cells),
@@ -81,7 +83,10 @@ def slug(text: str) -> str:
 
 def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None, *,
                  correlation: bool = True, seed: int = 0, progress: Progress = _quiet) -> Report:
-    """Write every table as CSV and the figures as PNG into ``out`` (default ``RUN_DIR/report``).
+    """Write every table with rows as CSV and the figures as PNG into ``out`` (default ``RUN_DIR/report``).
+
+    A table with no rows (the sensitivity tables of a matrix that sweeps nothing, say) is not written; its name
+    is listed under ``files["empty"]`` and in ``index.json``.
 
     ``correlation`` adds, per store, the heatmap of the eight metrics' pooled correlation and the triplet's
     traces for successes against failures (PCA projection per policy), which reads the stores' episodes.
@@ -91,6 +96,9 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
     out.mkdir(parents=True, exist_ok=True)
     report = build_tables(run_dir)
     for name, table in report.tables.items():
+        if table.empty:  # e.g. the sensitivity tables of a matrix that sweeps no window
+            report.files["empty"].append(name)
+            continue
         path = out / f"{name}.csv"
         _write_csv(table, path)
         report.files["csv"].append(path.name)

@@ -67,6 +67,17 @@ def status_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
                         columns=["protocol", "detector", "seed", "status", "reason"])
 
 
+PLUGIN_COLUMNS = ["detector", "detector_id", "distribution", "version", "code"]
+
+
+def plugins_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
+    """Per detector label, the plugin that produced its cells: distribution, version and code hash
+    (:mod:`harness.provenance`); cells run before failbench recorded provenance show none."""
+    rows = {(r["detector"], r["detector_id"]): {"detector": r["detector"], "detector_id": r["detector_id"],
+                                                **r.get("provenance", {}).get("plugin", {})} for r in results}
+    return pd.DataFrame(sorted(rows.values(), key=lambda row: row["detector"]), columns=PLUGIN_COLUMNS)
+
+
 def rollouts_frame(run_dir: str | os.PathLike[str], results: list[dict[str, Any]]) -> pd.DataFrame:
     """One row per scored test rollout of every ``ok`` cell, with the cell's protocol, detector and seed."""
     frames = []

@@ -1,12 +1,17 @@
 """Built-in detector plugins, registered through the ``failbench`` entry-point group like any third-party plugin.
 
-This module stays light: classes are named as strings and imported when made.
+This module stays light: classes are named as strings and imported when made. Each detector's results are
+keyed by its own module's source (``PluginSpec.code``; the harness code they use is keyed by failbench itself),
+so editing one baseline reruns that baseline's cells only.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 from harness.info.metrics import METRICS, SPECS
 from harness.plugins import PluginSpec, hookimpl
+from harness.provenance import target_module
 
 _INFO = "plugins.detectors.info:TriInfoDetector"
 _LOGREG = "plugins.detectors.logreg:LogRegDetector"
@@ -29,7 +34,7 @@ def failbench_register_detectors() -> list[PluginSpec]:
     specs += [PluginSpec(f"info:{metric}", _INFO, requires=_FIELDS, dependencies=_DEPS,
                          defaults={"metrics": (metric,)}, summary=f"{SPECS[metric].quantity} alone, one GRU")
               for metric in METRICS]
-    return specs + _baselines()
+    return [dataclasses.replace(spec, code=(target_module(spec.target),)) for spec in specs + _baselines()]
 
 
 _ACTION_SCORE_SUMMARIES = {

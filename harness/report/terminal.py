@@ -1,0 +1,74 @@
+"""Numbers where the user is: the tables that ``failbench run`` and ``failbench report`` print.
+
+Missing values print as ``–``, as in the HTML leaderboard.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import pandas as pd
+from rich.table import Table
+
+MISSING = "–"
+
+
+def cells_table(results: Sequence[dict[str, Any]]) -> Table:
+    """One row per cell that ran: protocol, detector, seed, status and the test AUC with its 95% interval
+    (the rollout bootstrap of :func:`harness.eval.evaluate`), or the reason a cell has no AUC."""
+    table = Table(title="cells run", title_justify="left")
+    for column in ("protocol", "detector", "seed", "status", "AUC [95%]"):
+        table.add_column(column, justify="right" if column in ("seed", "AUC [95%]") else "left")
+    for result in sorted(results, key=lambda r: (r["protocol"], r["detector"], r["seed"])):
+        table.add_row(result["protocol"], result["detector"], str(result["seed"]), result["status"],
+                      _auc_text(result))
+    return table
+
+
+def _auc_text(result: dict[str, Any]) -> str:
+    if result["status"] != "ok":
+        return _shorten(result.get("reason", "").strip().splitlines()[:1] or [MISSING])
+    metrics = next(iter(result.get("metrics", {}).values()), None)
+    if metrics is None:
+        return MISSING
+    low, high = metrics.get("auc_ci", (math.nan, math.nan))
+    return f"{number(metrics['auc'])} [{number(low)}, {number(high)}]"
+
+
+def _shorten(lines: list[str], width: int = 60) -> str:
+    text = lines[0]
+    return text if len(text) <= width else text[:width - 1] + "…"
+
+
+def number(value: Any, digits: int = 3) -> str:
+    """A table cell: a float to ``digits`` places, ``–`` for a missing value."""
+    if value is None or isinstance(value, float) and math.isnan(value):
+        return MISSING
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def frame_table(frame: pd.DataFrame, title: str) -> Table:
+    """A report table (a pandas frame) for the terminal, numbers right-aligned."""
+    table = Table(title=title, title_justify="left")
+    for column in frame.columns:
+        numeric = pd.api.types.is_numeric_dtype(frame[column])
+        table.add_column(str(column), justify="right" if numeric else "left")
+    for row in frame.itertuples(index=False):
+        table.add_row(*(number(value) for value in row))
+    return table
+
+
+def headline_tables(tables: dict[str, pd.DataFrame]) -> list[Table]:
+    """What ``failbench report`` prints: the AUC per protocol and detector, each declared floor against its
+    detector, and the calibration checks that fall short of 1 − α; a table with no rows is left out."""
+    auc = tables["auc"].rename(columns={"protocol_label": "protocol"})
+    floor = tables["floor"].rename(columns={"protocol_label": "protocol"})
+    short = tables["calibration"].rename(columns={"protocol_label": "protocol"})
+    short = short[short["short"].astype(bool)].drop(columns=["short"])
+    chosen = [(auc, "AUC (max-pooled), mean over seeds"),
+              (floor.drop(columns=["n"], errors="ignore"), "detectors against their declared floor (paired 95% "
+                                                            "interval of the AUC gap)"),
+              (short, "calibration checks short of 1 − α (TNR interval wholly below)")]
+    return [frame_table(frame, title) for frame, title in chosen if not frame.empty]

@@ -24,6 +24,7 @@ from harness.data.synthetic import make_synthetic_rollouts
 from harness.info.metrics import TRIPLET
 from harness.leaderboard import publish
 from harness.protocols import load_matrix, load_results, run_matrix
+import harness
 from harness.report import write_report
 from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
 
@@ -185,6 +186,11 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     assert pd.read_csv(out / "leaderboard.csv").shape[0] == 13
     names = {p.relative_to(out).as_posix() for p in published.pages}
     assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 3
+    stac_page = (out / "detectors" / "stac.html").read_text()
+    assert "Plugin" in stac_page and "plugins.detectors" not in stac_page  # the package and version, not the path
+    cost = stac_page[stac_page.index("Cost per step"):stac_page.index("First scored step")]
+    assert "stac" in cost and "tri-info" not in cost  # only its own cost rows
+    assert f"<code>failbench</code> {harness.__version__}" in (out / "index.html").read_text()
 
     for page in published.pages:
         text = page.read_text()

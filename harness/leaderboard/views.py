@@ -126,6 +126,13 @@ class Views:
                                         "delay = first-alarm step − injected onset (steps; negative: before the "
                                         "onset); accuracy over freeze / drift / phantom_grasp injections."))
             latency = self.report.tables["latency"]
+            if detector is not None:  # the latency table is per detector id: keep this label's id only
+                plugins = self.report.tables["plugins"]
+                latency = latency[latency["detector_id"].isin(plugins.loc[plugins["detector"] == detector,
+                                                                           "detector_id"])]
+                sections.insert(0, Section("Plugin", plugins[plugins["detector"] == detector],
+                                           "The package that registered this detector, its version and the hash "
+                                           "of the code its cells were keyed by."))
             sections.append(Section("Cost per step: one online monitor update and batch scoring (µs, median "
                                     "over cells)", latency))
             start = self.report.tables["scoring_start"]

@@ -84,7 +84,8 @@ def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory
     """Summarise a rollout store: episodes and success rate per source, dimensions, failure modes, embeddings.
 
     "failed episodes by mode" counts the failed episodes by their labelled failure mode (an injected mode that
-    took effect; "unlabelled" for natural failures); injected episodes that still succeeded are not in it.
+    took effect; "none" for natural failures, "unlabelled" where imported data name no mode); injected
+    episodes that still succeeded are not in it.
     """
     from harness.data import STEP_FIELDS, RolloutStore
     from harness.data.summary import summarize

@@ -323,3 +323,15 @@ def test_a_native_rule_that_cannot_calibrate_an_alpha_leaves_only_that_alpha_out
     metrics, not_applicable = _native_metrics(BandNeedsMany(), test, test, (0.05, 0.1, 0.2), shortest)
     assert sorted(metrics) == ["0.1", "0.2"] and not_applicable == {"0.05": "alpha=0.05 needs at least 19"}
     assert metrics["0.1"]["tpr"] == 1.0 and metrics["0.1"]["tnr"] == 1.0
+
+
+def test_the_readme_documents_every_matrix_key():
+    from harness.protocols.matrix import DetectorConfig, Matrix, ProtocolConfig
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    documented = set(re.findall(r"^\| `(\w+)` \| `?(top|\[\[protocols\]\]|\[\[detectors\]\])`? \|", readme, re.M))
+    documented |= {(name, "top") for name in re.findall(r"^\| `\[(\w+)\]` \| top \|", readme, re.M)}
+    expected = {(name, "top") for name in Matrix.model_fields if name not in ("root", "protocols", "detectors")}
+    expected |= {(name, "[[protocols]]") for name in ProtocolConfig.model_fields}
+    expected |= {(name, "[[detectors]]") for name in DetectorConfig.model_fields}
+    assert expected == documented

@@ -27,7 +27,8 @@ try:
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["PluginSpec", "__version__", "make_detector", "make_env", "make_policy", "register", "registered"]
+__all__ = ["PluginSpec", "__version__", "make_detector", "make_env", "make_policy", "monitor", "register",
+           "registered"]
 
 
 def _registry():  # imported lazily so `import harness` stays cheap
@@ -49,6 +50,14 @@ def make_env(env_id: str, **options: Any) -> Any:
 def make_policy(policy_id: str, **options: Any) -> Any:
     """A policy registered as ``policy_id``, built with ``options``."""
     return _registry().make("policies", policy_id, **options)
+
+
+def monitor(detector: Any, calibration: Any, alpha: float, horizon: int, **options: Any) -> Any:
+    """A calibrated online monitor of a fitted detector: ``update(StepRecord)`` reports score, threshold, alarm
+    and alarmed (:func:`harness.online.monitor`, which documents the four)."""
+    from harness.online import monitor as calibrated_monitor
+
+    return calibrated_monitor(detector, calibration, alpha, horizon, **options)
 
 
 def registered(kind: str) -> list[str]:

@@ -276,3 +276,13 @@ def test_ablation_rows_use_the_default_window_and_k_on_shared_protocols():
     table = ablation_table(cells).set_index("group")
     assert table.loc["triplet", "auc_mean"] == pytest.approx(0.71) and table.loc["triplet", "n"] == 2
     assert table.loc["single", "auc_mean"] == pytest.approx(0.55)
+
+
+def test_the_ba_axis_holds_every_curve_and_band():
+    from harness.report.figures import ba_limits
+
+    usual = pd.DataFrame({"ba_mean": [0.5, 0.9], "ba_std": [0.05, np.nan]})
+    assert ba_limits(usual) == (0.3, 1.02)
+    low = pd.DataFrame({"ba_mean": [0.12, 0.8], "ba_std": [0.05, 0.3]})  # a curve near 0.1, a band above 1
+    bottom, top = ba_limits(low)
+    assert bottom <= 0.07 and bottom >= 0.0 and top >= 1.1

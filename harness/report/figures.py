@@ -27,12 +27,20 @@ def plot_ba_curves(curves: pd.DataFrame, protocol: str, path: str | os.PathLike[
         axis.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
         axis.set_title(f"α = {alpha:g}", fontsize=10)
         axis.set_xlabel("progress (normalised time)")
-        axis.set_ylim(0.3, 1.02)
+        axis.set_ylim(*ba_limits(table))
     axes[0][0].set_ylabel("balanced accuracy")
     axes[0][-1].legend(fontsize=7, loc="lower right")
     figure.suptitle(protocol, fontsize=11)
     figure.tight_layout()
     return save_figure(figure, path)
+
+
+def ba_limits(curves: pd.DataFrame) -> tuple[float, float]:
+    """The balanced-accuracy axis: from 0.3, or lower where a curve or its ±std band goes lower, to 1.02."""
+    low = (curves["ba_mean"] - curves["ba_std"].fillna(0.0)).min()
+    high = (curves["ba_mean"] + curves["ba_std"].fillna(0.0)).max()
+    return (max(0.0, min(0.3, float(low) - 0.02)) if pd.notna(low) else 0.3,
+            max(1.02, float(high) + 0.02) if pd.notna(high) else 1.02)
 
 
 def plot_sensitivity(table: pd.DataFrame, parameter: str, path: str | os.PathLike[str]) -> Path:

@@ -188,6 +188,7 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     assert {"index.html", "detectors/stac.html", "protocols/id-a.html"} <= names and len(names) == 1 + 5 + 3
     stac_page = (out / "detectors" / "stac.html").read_text()
     assert "Plugin" in stac_page and "plugins.detectors" not in stac_page  # the package and version, not the path
+    assert "STAC: cumulative MMD between overlapping sampled chunks" in stac_page  # the plugin's own summary
     cost = stac_page[stac_page.index("Cost per step"):stac_page.index("First scored step")]
     assert "stac" in cost and "tri-info" not in cost  # only its own cost rows
     assert f"<code>failbench</code> {harness.__version__}" in (out / "index.html").read_text()

@@ -131,8 +131,9 @@ class Views:
                 latency = latency[latency["detector_id"].isin(plugins.loc[plugins["detector"] == detector,
                                                                            "detector_id"])]
                 sections.insert(0, Section("Plugin", plugins[plugins["detector"] == detector],
-                                           "The package that registered this detector, its version and the hash "
-                                           "of the code its cells were keyed by."))
+                                           "The package that registered this detector, its version, the hash of "
+                                           "the code its cells were keyed by, its summary and the parameters the "
+                                           "matrix set."))
             sections.append(Section("Cost per step: one online monitor update and batch scoring (µs, median "
                                     "over cells)", latency))
             start = self.report.tables["scoring_start"]

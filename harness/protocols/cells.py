@@ -112,7 +112,8 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
     result: dict[str, Any] = {
         "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
         "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
-        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": _declared_floor(cell),
+        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": _spec(cell).floor,
+        "summary": _spec(cell).summary,
         "provenance": provenance or {},
     }
     cache = default_cache()
@@ -198,11 +199,11 @@ def calibrate_alphas(calibration_scores: list[np.ndarray], alphas: Sequence[floa
     return thresholds, not_applicable
 
 
-def _declared_floor(cell: Cell) -> str | None:
-    """The id of the detector's declared sanity floor (``PluginSpec.floor``), if any."""
+def _spec(cell: Cell) -> Any:
+    """The detector's :class:`~harness.plugins.PluginSpec`: what its plugin declares."""
     from harness.registry import default_registry
 
-    return default_registry().entry("detectors", cell.detector_id).spec.floor
+    return default_registry().entry("detectors", cell.detector_id).spec
 
 
 def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: float) -> list[str | None]:

@@ -6,6 +6,7 @@ frames, so a table and the figure drawn from it always agree.
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any
 
@@ -67,14 +68,17 @@ def status_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
                         columns=["protocol", "detector", "seed", "status", "reason"])
 
 
-PLUGIN_COLUMNS = ["detector", "detector_id", "distribution", "version", "code"]
+PLUGIN_COLUMNS = ["detector", "detector_id", "distribution", "version", "code", "summary", "params"]
 
 
 def plugins_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
     """Per detector label, the plugin that produced its cells: distribution, version and code hash
-    (:mod:`harness.provenance`); cells run before failbench recorded provenance show none."""
-    rows = {(r["detector"], r["detector_id"]): {"detector": r["detector"], "detector_id": r["detector_id"],
-                                                **r.get("provenance", {}).get("plugin", {})} for r in results}
+    (:mod:`harness.provenance`), the plugin's summary and the parameters the matrix set; cells run before
+    failbench recorded these show none."""
+    rows = {(r["detector"], r["detector_id"]): {
+        "detector": r["detector"], "detector_id": r["detector_id"], **r.get("provenance", {}).get("plugin", {}),
+        "summary": r.get("summary"), "params": json.dumps(r["params"], sort_keys=True, default=str)}
+        for r in results}
     return pd.DataFrame(sorted(rows.values(), key=lambda row: row["detector"]), columns=PLUGIN_COLUMNS)
 
 

@@ -64,7 +64,8 @@ def list_plugins(
             if entry.error:
                 status = f"broken: {entry.error}"
             source = " ".join(entry.distribution) if entry.distribution else entry.source
-            table.add_row(*map(escape, (entry.id, status, source, entry.spec.summary, *([requires or "-"] if wide else []))))
+            cells = (entry.id, status, source, entry.spec.summary, *([requires or "-"] if wide else []))
+            table.add_row(*map(escape, cells))
         if not entries:
             table.add_row("(none registered)" if id_pattern is None else f"(no id matches {id_pattern!r})",
                           *[""] * (len(table.columns) - 1))

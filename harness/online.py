@@ -85,7 +85,8 @@ class CalibratedMonitor:
         optional = {name: np.stack([getattr(r, name) for r in records])
                     for name in ("latent", "sampled_chunks") if getattr(records[0], name) is not None}
         so_far = dataclasses.replace(
-            self._template, episode_id=f"{self._template.episode_id}/online", actions=np.stack([r.action for r in records]),
+            self._template, episode_id=f"{self._template.episode_id}/online",
+            actions=np.stack([r.action for r in records]),
             state_emb=np.stack([r.state_emb for r in records]), action_emb=np.stack([r.action_emb for r in records]),
             obs_state=None, latent=optional.get("latent"), sampled_chunks=optional.get("sampled_chunks"),
             failure_mode=None, failure_onset=None)

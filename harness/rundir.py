@@ -54,12 +54,6 @@ def read_json(path: Path) -> Any:
         raise RunDirectoryError(f"{path}: unreadable run file ({error}); {hint}") from None
 
 
-def read_result(run_dir: str | os.PathLike[str], key: str) -> dict[str, Any] | None:
-    """The result of cell ``key``, None if it has not finished."""
-    path = cell_dir(run_dir, key) / RESULT_FILE
-    return read_json(path) if path.exists() else None
-
-
 def read_results(run_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """Every cell result in the run directory, in key order."""
     return [read_json(path) for path in sorted(Path(run_dir).glob(f"{CELLS_DIR}/*/{RESULT_FILE}"))]

@@ -109,11 +109,12 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
 
     protocol = cell.protocol.protocol()
     params = detector_params(cell)
+    spec = _spec(cell)
     result: dict[str, Any] = {
         "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
         "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
-        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": _spec(cell).floor,
-        "summary": _spec(cell).summary,
+        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": spec.floor,
+        "summary": spec.summary,
         "provenance": provenance or {},
     }
     cache = default_cache()

@@ -48,7 +48,7 @@ from harness.protocols.cells import FINISHED, CellOutcome, run_cell, versions
 from harness.protocols.matrix import Cell, Matrix, MatrixError, expand
 from harness.provenance import CORE_CODE, source_hash
 from harness.registry import default_registry
-from harness.rundir import (CELLS_DIR, MATRIX_FILE, RESULT_FILE, SCORES_FILE, SUMMARY_FILE, cell_dir, read_result,
+from harness.rundir import (CELLS_DIR, MATRIX_FILE, RESULT_FILE, SCORES_FILE, SUMMARY_FILE, cell_dir,
                             read_results)
 
 EXECUTORS = ("local", "ray")
@@ -129,13 +129,15 @@ def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[T
     _check_rerun(matrix, rerun)
     fingerprints = {name: store_fingerprint(RolloutStore(matrix.store_path(name))) for name in matrix.stores}
     provenance = _provenance(matrix)
-    by_slot = _keys_by_slot(out)
+    existing = {result["cell"]: result for result in read_results(out)}
+    by_slot = _keys_by_slot(existing.values())
+    rerun = set(rerun)
     tasks, done = [], 0
     for cell in expand(matrix):
         key = cell.key(fingerprints[cell.protocol.store], provenance[cell.detector_id])
         superseded = tuple(k for k in by_slot.get(cell.slot, ()) if k != key)
-        previous = read_result(out, key)
-        chosen = bool({"all", cell.detector_id, cell.detector_label} & set(rerun))
+        previous = existing.get(key)
+        chosen = bool({"all", cell.detector_id, cell.detector_label} & rerun)
         if previous is not None and previous["status"] in FINISHED and not chosen:
             done += 1
             _remove_cells(out, superseded)
@@ -164,10 +166,10 @@ def _provenance(matrix: Matrix) -> dict[str, dict[str, Any]]:
             for d in matrix.detectors}
 
 
-def _keys_by_slot(out: Path) -> dict[tuple[str, str, int], list[str]]:
-    """The keys of the cells already in ``out``, by (protocol, detector label, seed)."""
+def _keys_by_slot(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str, int], list[str]]:
+    """The keys of cells already in the run folder, by (protocol, detector label, seed)."""
     slots: dict[tuple[str, str, int], list[str]] = {}
-    for result in read_results(out):
+    for result in results:
         slots.setdefault((result["protocol"], result["detector"], result["seed"]), []).append(result["cell"])
     return slots
 

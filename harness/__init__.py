@@ -37,17 +37,17 @@ def _registry():  # imported lazily so `import harness` stays cheap
     return default_registry()
 
 
-def make_detector(detector_id: str, **params: Any) -> Any:
+def make_detector(detector_id: str, /, **params: Any) -> Any:
     """A new, unfitted detector registered as ``detector_id``, built with ``params``."""
     return _registry().make("detectors", detector_id, **params)
 
 
-def make_env(env_id: str, **options: Any) -> Any:
+def make_env(env_id: str, /, **options: Any) -> Any:
     """A ``gymnasium.Env`` for ``env_id`` (``simulator:Task``); ``seed`` and simulator options are keywords."""
     return _registry().make("envs", env_id, **options)
 
 
-def make_policy(policy_id: str, **options: Any) -> Any:
+def make_policy(policy_id: str, /, **options: Any) -> Any:
     """A policy registered as ``policy_id``, built with ``options``."""
     return _registry().make("policies", policy_id, **options)
 

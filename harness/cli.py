@@ -302,7 +302,7 @@ def run_command(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from harness.protocols import EXECUTORS, MatrixError, load_matrix, run_matrix
-    from harness.report.terminal import cells_table
+    from harness.report.terminal import cells_table, first_errors
 
     try:
         parsed = load_matrix(matrix)
@@ -334,6 +334,10 @@ def run_command(
     console.print(f"{summary.total} cells: {summary.skipped} already finished, ran "
                   f"{sum(summary.counts.values())} ({', '.join(f'{n} {s}' for s, n in sorted(summary.counts.items()))})"
                   f" in {summary.wall_s:.1f} s -> {out}")
+    errored = [result for result in ran if result["status"] == "error"]
+    if errored:
+        console.print(escape(first_errors(errored, out)), style="red")
+        raise typer.Exit(code=1)
 
 
 @app.command("report")

@@ -205,7 +205,7 @@ class Registry:
                 f"(registered by {entry.source}): {entry.error}") from error
         return factory
 
-    def make(self, kind: str, plugin_id: str, **params: Any) -> Any:
+    def make(self, kind: str, plugin_id: str, /, **params: Any) -> Any:
         """A ready instance of ``plugin_id``.
 
         Detectors and policies are built as ``factory(**defaults, **params)``.

@@ -109,6 +109,14 @@ def test_a_detector_can_be_limited_to_some_protocols(tmp_path):
     (("id = \"stac\"", "id = \"stac\"\n\n[[detectors]]\nid = \"stac\""), "duplicate detector label"),
     (("id = \"stac\"", "id = \"stac\"\nprotocols = [\"id-b\"]"),
      r"detector 'stac' names protocols \['id-b'\] that the matrix does not define"),
+    (("target = { policy = \"b\" }", "target = { polcy = \"b\" }"),
+     r"protocols.1.target: unknown episode field\(s\) \['polcy'\] to filter on"),
+    (("params = { epochs = 2, hidden_size = 16 }", "params = { epochs = 2, hiden_size = 16 }"),
+     r"detector 'fail-detect': unknown parameter\(s\) \['hiden_size'\]; 'fail-detect' takes \[.*'hidden_size'"),
+    (("sweep = { window = [10, 20] }", "sweep = { windw = [10, 20] }"),
+     r"detector 'var\[windw=10\]': unknown parameter\(s\) \['windw'\]"),
+    (("sweep = { window = [10, 20] }", "sweep = { window = [10, 1] }"),
+     r"detector 'var\[window=1\]' cannot be built with \{.*'window': 1\}: var needs a window of at least 2"),
 ])
 def test_matrix_errors_name_the_problem(tmp_path, change, message):
     with pytest.raises(MatrixError, match=message):
@@ -216,6 +224,37 @@ def _one_cell_matrix(workspace, tmp_path, protocol: str, detector: str):
 [[protocols]]\n{protocol}\nstore = "main"\nsource = {{ policy = "a", env = "sim:pick" }}
 [[detectors]]\n{detector}
 """))
+
+
+class _Exploding:
+    """A detector whose fit raises the exception its ``kind`` names: errors of two kinds for the CLI."""
+
+    def __init__(self, kind: str = "runtime") -> None:
+        self.kind = kind
+
+    def get_params(self):
+        return {"kind": self.kind}
+
+    def fit(self, train, *, seed=0):
+        raise {"runtime": RuntimeError, "lookup": LookupError}[self.kind](f"{self.kind} failure on purpose")
+
+
+def test_run_exits_nonzero_and_names_the_first_error_of_each_kind(workspace, tmp_path):
+    import harness
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+
+    harness.register("detectors", "exploding-test", _Exploding)
+    matrix = _write(tmp_path, (workspace / "matrix.toml").read_text().split("[[detectors]]")[0].replace(
+        'main = "store"', f'main = "{workspace / "store"}"') + '[[detectors]]\nid = "exploding-test"\n'
+                    'sweep = { kind = ["runtime", "lookup"] }\n')
+    result = CliRunner().invoke(app, ["run", str(matrix), "--out", str(tmp_path / "run")], terminal_width=200)
+    assert result.exit_code == 1, result.output
+    assert "12 cell(s) errored (2 kind(s)); the first of each:" in result.output
+    assert "RuntimeError in 6 cell(s)" in result.output and "LookupError in 6 cell(s)" in result.output
+    assert "runtime failure on purpose" in result.output and "lookup failure on purpose" in result.output
+    assert result.output.count("result.json") == 2
 
 
 def test_rerun_hits_the_signal_cache(workspace, tmp_path, monkeypatch):

@@ -29,14 +29,17 @@ protocols = ["id-act"]                      # optional: only under these protoco
 ```
 
 :func:`load_matrix` validates it (unknown keys, unknown detector ids,
-undefined stores, duplicate names, α outside (0, 1) are errors naming the
-place), and :func:`expand` lists its cells: protocol × detector × sweep
+undefined stores, duplicate names, α outside (0, 1), filter keys that are
+no episode field, and detector parameters or sweep keys the detector does
+not take are errors naming the place; every detector variant is built
+once), and :func:`expand` lists its cells: protocol × detector × sweep
 combination × seed.
 """
 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import itertools
 import json
 import tomllib
@@ -75,6 +78,17 @@ class ProtocolConfig(_Strict):
             raise ValueError(f"unknown protocol kind {kind!r}; choose from {list(KINDS)}")
         return kind
 
+    @field_validator("source", "target")
+    @classmethod
+    def _known_fields(cls, filters: dict[str, Any]) -> dict[str, Any]:
+        """Filter keys must be episode header fields, so a typo fails here rather than in every cell."""
+        from harness.data import HEADER_FIELDS
+
+        unknown = sorted(set(filters) - set(HEADER_FIELDS) - {"length"})
+        if unknown:
+            raise ValueError(f"unknown episode field(s) {unknown} to filter on; known: {list(HEADER_FIELDS)}")
+        return filters
+
     def protocol(self) -> Protocol:
         return Protocol(self.name, self.kind, dict(self.source), dict(self.target), tuple(self.fractions))
 
@@ -107,6 +121,29 @@ class DetectorConfig(_Strict):
             raise ValueError(f"detector {self.id!r}: sweep of {empty} has no values")
         return self
 
+    @model_validator(mode="after")
+    def _variants_build(self) -> DetectorConfig:
+        """Build every variant once, so that a misspelt parameter or a bad value fails at load time, naming
+        the variant, rather than turning each of its cells into an error."""
+        from harness import make_detector
+        from harness.errors import PluginUnavailableError
+        from harness.registry import default_registry
+
+        try:
+            accepted = _parameter_names(default_registry().resolve("detectors", self.id))
+        except PluginUnavailableError as error:
+            raise ValueError(str(error)) from None
+        for label, params in self.variants():
+            unknown = sorted(set(params) - accepted) if accepted is not None else []
+            if unknown:
+                raise ValueError(f"detector {label!r}: unknown parameter(s) {unknown}; {self.id!r} takes "
+                                 f"{sorted(accepted)}")
+            try:
+                make_detector(self.id, **params)
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"detector {label!r} cannot be built with {params}: {error}") from None
+        return self
+
     def variants(self) -> list[tuple[str, dict[str, Any]]]:
         """(label, parameters) of each sweep combination."""
         names = sorted(self.sweep)
@@ -117,6 +154,18 @@ class DetectorConfig(_Strict):
             label = base + ("[" + ",".join(f"{k}={v}" for k, v in swept.items()) + "]" if swept else "")
             out.append((label, {**self.params, **swept}))
         return out
+
+
+def _parameter_names(factory: Any) -> set[str] | None:
+    """The keyword parameters a detector factory takes; None where it takes any (``**kwargs``) or cannot say."""
+    try:
+        parameters = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):
+        return None
+    if any(parameter.kind is parameter.VAR_KEYWORD for parameter in parameters):
+        return None
+    return {parameter.name for parameter in parameters
+            if parameter.kind in (parameter.POSITIONAL_OR_KEYWORD, parameter.KEYWORD_ONLY)}
 
 
 class Matrix(_Strict):
@@ -184,7 +233,8 @@ def load_matrix(path: str | Path) -> Matrix:
     try:
         return Matrix(**data, root=path.resolve().parent)
     except ValidationError as error:
-        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'matrix'}: {e['msg']}" for e in error.errors())
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'matrix'}: {e['msg'].removeprefix('Value error, ')}"
+                             for e in error.errors())
         raise MatrixError(f"{path}: {problems}") from None
 
 

@@ -37,6 +37,23 @@ def _auc_text(result: dict[str, Any]) -> str:
     return f"{number(metrics['auc'])} [{number(low)}, {number(high)}]"
 
 
+def first_errors(errored: Sequence[dict[str, Any]], run_dir: Any) -> str:
+    """The first errored cell of each kind of error (the exception's type), with how many cells share it and
+    the result file holding its traceback."""
+    from harness.rundir import RESULT_FILE, cell_dir
+
+    kinds: dict[str, list[dict[str, Any]]] = {}
+    for result in errored:
+        kinds.setdefault(result.get("reason", "").split(":", 1)[0] or "error", []).append(result)
+    lines = [f"{len(errored)} cell(s) errored ({len(kinds)} kind(s)); the first of each:"]
+    for kind, results in kinds.items():
+        first = results[0]
+        lines.append(f"  {kind} in {len(results)} cell(s), e.g. {first['protocol']} / {first['detector']} / seed "
+                     f"{first['seed']}: {first.get('reason', '').strip()}")
+        lines.append(f"    traceback: {cell_dir(run_dir, first['cell']) / RESULT_FILE}")
+    return "\n".join(lines)
+
+
 def _shorten(lines: list[str], width: int = 60) -> str:
     text = lines[0]
     return text if len(text) <= width else text[:width - 1] + "…"

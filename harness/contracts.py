@@ -13,6 +13,14 @@ for every detector: such a step never alarms and takes no part in pooling
 losses; the report states each detector's first scored step. NaN is the only
 such value: ±Inf is an error. Run
 :func:`harness.testing.check_detector` on a new detector before publishing it.
+
+**Declared capabilities.** What a detector offers beyond ``fit`` and
+``score`` (per-step signals, diagnosis, a streaming monitor, persistence, a
+native alarm rule) and what its ``fit`` needs (both outcomes or successes
+only) it declares in :attr:`Detector.capabilities`, a :class:`Capabilities`;
+the fields a detector reads are :attr:`Detector.requires`, and the fields
+whose size the fitted model is bound to are :attr:`Detector.bound_fields`.
+The harness reads only these declarations, never the presence of a method.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ import abc
 import copy
 import inspect
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, Self, runtime_checkable
 
 import numpy as np
 
@@ -60,6 +68,59 @@ def step_records(rollout: Rollout) -> list[StepRecord]:
             for t in range(rollout.length)]
 
 
+#: What a detector's ``fit`` needs: successes and failures, successes only, or either.
+FitOutcomes = Literal["both", "successes", "any"]
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a detector offers beyond ``fit`` and ``score``, and what its ``fit`` needs.
+
+    In the spirit of scikit-learn's estimator tags: the harness reads only this declaration. A method a
+    detector defines but does not declare is not used, and :func:`harness.testing.check_detector` tests
+    every declared capability and names a method that is defined but not declared.
+
+    Attributes:
+        signals: ``signal_names`` (a tuple of str) and ``normalised_signals(rollouts)``, one (T, m) array per
+            rollout in that column order: the dashboard's signal panels, stored with every test rollout.
+        diagnosis: ``calibrate(calibration, *, alpha)`` (returns self) and ``diagnose(rollouts)``, one
+            :class:`~harness.detect.diagnosis.Diagnosis` per rollout: the report's mode-attribution tables.
+        streaming: ``monitor(*, source=None)`` returns a :class:`Monitor` whose updates reproduce
+            ``score``; ``source`` names the trained source for detectors fitted per source (others ignore
+            it). Without it the harness's online monitor rescores the episode so far at every step.
+        persistence: ``get_state()`` returns plain containers and tensors and ``set_state(state)`` restores
+            them on an unfitted detector of the same parameters (:func:`harness.detect.save_detector`).
+        native_calibration: the :class:`NativelyCalibrated` methods: the detector's own published alarm
+            rule, reported beside the harness's functional CP.
+        fit_outcomes: what ``fit`` needs. ``"both"``: successes and failures (a training set of one outcome
+            makes the cell n/a, naming the outcome it lacks); ``"successes"``: it learns from the successes
+            (a training set without one is n/a); ``"any"``: either.
+    """
+
+    signals: bool = False
+    diagnosis: bool = False
+    streaming: bool = False
+    persistence: bool = False
+    native_calibration: bool = False
+    fit_outcomes: FitOutcomes = "both"
+
+    def __post_init__(self) -> None:
+        if self.fit_outcomes not in ("both", "successes", "any"):
+            raise ValueError(f"fit_outcomes must be 'both', 'successes' or 'any', got {self.fit_outcomes!r}")
+
+    def offered(self) -> list[str]:
+        """The names of the capabilities declared true, for ``failbench list`` and ``check``."""
+        return [name for name in ("signals", "diagnosis", "streaming", "persistence", "native_calibration")
+                if getattr(self, name)]
+
+
+def capabilities_of(detector: Any) -> Capabilities:
+    """A detector's declared :class:`Capabilities`; an object that declares none offers none and needs both
+    outcomes (the :class:`Detector` default)."""
+    declared = getattr(detector, "capabilities", None)
+    return declared if isinstance(declared, Capabilities) else Capabilities()
+
+
 @runtime_checkable
 class Monitor(Protocol):
     """A streaming detector for a control loop: one score per step, no look-ahead."""
@@ -87,6 +148,9 @@ class Detector(abc.ABC):
     #: Fields whose per-step shape the fitted model is bound to (embedding-space models):
     #: scoring rollouts of other dimensions raises :class:`NotApplicableError` rather than padding.
     bound_fields: ClassVar[tuple[str, ...]] = ()
+    #: What the detector offers besides fit/score and what fit needs (a property where it depends on the
+    #: parameters). The default: nothing more, and a training set of both outcomes.
+    capabilities: ClassVar[Capabilities] = Capabilities()
 
     @abc.abstractmethod
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
@@ -99,10 +163,11 @@ class Detector(abc.ABC):
         NaN where the detector has no opinion yet (see the module notes).
         """
 
-    def monitor(self) -> Monitor:
-        """A streaming :class:`Monitor` of this fitted detector, for detectors that offer one.
+    def monitor(self, *, source: str | None = None) -> Monitor:
+        """A streaming :class:`Monitor` of this fitted detector, for detectors that declare ``streaming``.
 
-        Detectors fitted per source may take a keyword ``source`` (a source fingerprint or policy name).
+        ``source`` (a source fingerprint or policy name) picks the trained source of a detector fitted per
+        source; other detectors ignore it.
         """
         raise MonitorUnavailableError(f"{type(self).__name__} has no streaming monitor")
 

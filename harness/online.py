@@ -11,7 +11,8 @@ takes one :class:`~harness.contracts.StepRecord` and reports a :class:`MonitorSt
 * ``alarm``: whether ``score`` is above ``threshold`` at this step;
 * ``alarmed``: whether any step of the episode so far alarmed (the first-alarm rule the benchmark scores).
 
-Detectors with a streaming :meth:`~harness.contracts.Detector.monitor` are stepped through it; a detector with
+Detectors that declare ``streaming`` (:class:`~harness.contracts.Capabilities`) are stepped through their
+:meth:`~harness.contracts.Detector.monitor`; a detector with
 only a batch ``score`` is rescored on the episode so far at every step (exact, but quadratic in the episode's
 length, so meant for replay and tests rather than a fast loop).
 """
@@ -24,10 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.contracts import Detector, StepRecord
+from harness.contracts import Detector, StepRecord, capabilities_of
 from harness.data import Rollout, RolloutSet
 from harness.detect.conformal import FunctionalCP
-from harness.errors import MonitorUnavailableError
 
 
 @dataclass(frozen=True)
@@ -51,10 +51,7 @@ class CalibratedMonitor:
         self.cp = threshold
         self.horizon = horizon
         self._template = template
-        try:
-            self._stream: Any = detector.monitor(source=source) if source is not None else detector.monitor()
-        except MonitorUnavailableError:
-            self._stream = None
+        self._stream: Any = detector.monitor(source=source) if capabilities_of(detector).streaming else None
         self.reset()
 
     @property

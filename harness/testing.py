@@ -18,12 +18,13 @@ least as long as the shortest training episode.
 from __future__ import annotations
 
 import inspect
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from harness.contracts import Detector, step_records
+from harness.contracts import Capabilities, Detector, capabilities_of, step_records
 from harness.data import OPTIONAL_STEP_FIELDS, STEP_FIELDS, MissingFieldError, RolloutSet
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.errors import MonitorUnavailableError, NotFittedError
@@ -38,13 +39,17 @@ def check_detector(detector: str | type[Detector] | Detector, *, seed: int = 0) 
     ``detector`` is a registered id, a :class:`Detector` subclass (built with
     its defaults) or an instance (cloned, so it is left untouched). The data
     are small synthetic RolloutSets with every optional field present and
-    episode lengths from 6 to 70 steps.
+    episode lengths from 6 to 70 steps. Besides the checks every detector
+    runs, each capability it declares (:class:`~harness.contracts.Capabilities`)
+    is tested, and a method it defines without declaring it fails.
     """
     prototype = _instantiate(detector)
     train = make_synthetic_rollouts(24, seed=seed, length=(30, 70), id_prefix="train")
     test = make_synthetic_rollouts(8, seed=seed + 1, length=(6, 70), id_prefix="test")
+    capabilities = capabilities_of(prototype)
     checks: list[Callable[[Detector, RolloutSet, RolloutSet, int], None]] = [
         check_requires_declared,
+        check_capabilities_declared,
         check_params_round_trip,
         check_score_before_fit_raises,
         check_fit_returns_self_and_keeps_params,
@@ -52,8 +57,10 @@ def check_detector(detector: str | type[Detector] | Detector, *, seed: int = 0) 
         check_deterministic_under_seed,
         check_scores_independent_of_batch,
         check_missing_field_errors,
-        check_monitor_matches_score,
     ]
+    checks += [check for capability, check in CAPABILITY_CHECKS if getattr(capabilities, capability)]
+    if capabilities.fit_outcomes == "successes":
+        checks.append(check_fits_on_successes_only)
     for check in checks:
         check(prototype, train, test, seed)
     return [check.__name__ for check in checks]
@@ -197,13 +204,80 @@ def check_missing_field_errors(prototype: Detector, train: RolloutSet, test: Rol
             raise _fail("missing-field", f"{stage}() accepted rollouts without the required field {field_name!r}")
 
 
+#: The methods each capability stands for: a detector defines them if and only if it declares the capability.
+CAPABILITY_METHODS: dict[str, tuple[str, ...]] = {
+    "signals": ("signal_names", "normalised_signals"), "diagnosis": ("calibrate", "diagnose"),
+    "streaming": ("monitor",), "persistence": ("get_state", "set_state"),
+    "native_calibration": ("calibrate_native", "native_alarm_steps"),
+}
+
+
+def _defines(detector: Detector, name: str) -> bool:
+    """Whether the detector's class has ``name`` (for ``monitor``: overrides the base, which only refuses)."""
+    if name == "monitor":
+        return type(detector).monitor is not Detector.monitor
+    return hasattr(type(detector), name)
+
+
+def check_capabilities_declared(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """``capabilities`` is a :class:`~harness.contracts.Capabilities` and every declared capability's methods
+    are defined. A capability's methods defined without declaring it warn (the harness reads the declaration
+    only, so they go unused), unless ``capabilities`` is a property: a class whose capabilities depend on its
+    parameters decides per instance."""
+    declared = getattr(prototype, "capabilities", None)
+    if not isinstance(declared, Capabilities):
+        raise _fail("capabilities", f"{type(prototype).__name__}.capabilities must be a harness.contracts."
+                                    f"Capabilities, got {type(declared).__name__}")
+    decided_per_instance = isinstance(inspect.getattr_static(type(prototype), "capabilities"), property)
+    for capability, methods in CAPABILITY_METHODS.items():
+        defined = [name for name in methods if _defines(prototype, name)]
+        if getattr(declared, capability) and len(defined) < len(methods):
+            raise _fail("capabilities", f"declares {capability} but does not define "
+                                        f"{sorted(set(methods) - set(defined))}")
+        if not getattr(declared, capability) and defined and not decided_per_instance:
+            warnings.warn(f"{type(prototype).__name__} defines {defined} but does not declare "
+                          f"Capabilities({capability}=True): the harness will not use them", stacklevel=3)
+
+
+def check_signals(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Declared ``signals``: ``signal_names`` is a tuple of str and ``normalised_signals`` gives one (T, m)
+    float array per rollout, m = the number of names."""
+    detector = prototype.clone().fit(train, seed=seed)
+    names = detector.signal_names
+    if not isinstance(names, tuple) or not names or not all(isinstance(name, str) for name in names):
+        raise _fail("signals", f"signal_names must be a non-empty tuple of str, got {names!r}")
+    signals = detector.normalised_signals(test)
+    if not isinstance(signals, list) or len(signals) != len(test):
+        raise _fail("signals", f"normalised_signals() must return a list with one array per rollout ({len(test)})")
+    for values, info in zip(signals, test.infos):
+        if np.asarray(values).shape != (info.length, len(names)):
+            raise _fail("signals", f"episode {info.episode_id!r}: normalised_signals() has shape "
+                                   f"{np.asarray(values).shape}, expected ({info.length}, {len(names)})")
+
+
+def check_diagnosis(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Declared ``diagnosis``: ``calibrate`` returns self and ``diagnose`` names one known mode per rollout."""
+    from harness.detect.diagnosis import MODES
+
+    detector = prototype.clone().fit(train, seed=seed)
+    if detector.calibrate(train, alpha=0.2) is not detector:
+        raise _fail("diagnosis", "calibrate() must return self")
+    diagnoses = detector.diagnose(test)
+    if not isinstance(diagnoses, list) or len(diagnoses) != len(test):
+        raise _fail("diagnosis", f"diagnose() must return a list with one Diagnosis per rollout ({len(test)})")
+    unknown = sorted({getattr(d, "mode", repr(d)) for d in diagnoses} - set(MODES))
+    if unknown:
+        raise _fail("diagnosis", f"diagnose() named modes {unknown}; the report knows {list(MODES)}")
+
+
 def check_monitor_matches_score(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
-    """If the detector offers a monitor, streaming one episode reproduces its batch scores."""
+    """Declared ``streaming``: ``monitor(source=None)`` streams one episode to the batch scores."""
     detector = prototype.clone().fit(train, seed=seed)
     try:
-        monitor = detector.monitor()
-    except MonitorUnavailableError:
-        return
+        monitor = detector.monitor(source=None)
+    except (MonitorUnavailableError, TypeError) as error:
+        raise _fail("monitor", f"declares streaming, but monitor(source=None) raised {type(error).__name__}: "
+                               f"{error}")
     batch = detector.score(test)
     for rollout, expected in zip(test, batch):
         monitor.reset()
@@ -215,6 +289,51 @@ def check_monitor_matches_score(prototype: Detector, train: RolloutSet, test: Ro
         if not np.allclose(streamed, expected, equal_nan=True, **_TOLERANCE):
             raise _fail("monitor", f"episode {rollout.episode_id!r}: monitor.update() scores differ from score() "
                                    f"(max difference {np.nanmax(np.abs(streamed - expected)):.3g})")
+
+
+def check_persistence(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Declared ``persistence``: saved and loaded back, the detector gives the same scores."""
+    import tempfile
+
+    from harness.detect.persistence import load_detector, save_detector
+
+    detector = prototype.clone().fit(train, seed=seed)
+    with tempfile.TemporaryDirectory() as folder:
+        loaded = load_detector(save_detector(detector, f"{folder}/detector"))
+    for before, after, info in zip(detector.score(test), loaded.score(test), test.infos):
+        if not np.allclose(before, after, equal_nan=True, **_TOLERANCE):
+            raise _fail("persistence", f"episode {info.episode_id!r}: scores differ after save and load; "
+                                       f"get_state() must hold every learned attribute")
+
+
+def check_native_calibration(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Declared ``native_calibration``: after ``calibrate_native``, ``native_alarm_steps`` gives each rollout
+    its first alarm step (an int inside the episode) or None."""
+    detector = prototype.clone().fit(train, seed=seed)
+    detector.calibrate_native(train, alpha=0.2)
+    steps = detector.native_alarm_steps(test)
+    if not isinstance(steps, list) or len(steps) != len(test):
+        raise _fail("native", f"native_alarm_steps() must return a list with one entry per rollout ({len(test)})")
+    for step, info in zip(steps, test.infos):
+        if step is not None and not (isinstance(step, (int, np.integer)) and 0 <= step < info.length):
+            raise _fail("native", f"episode {info.episode_id!r}: alarm step {step!r} is neither None nor a step "
+                                  f"of the episode (0..{info.length - 1})")
+
+
+def check_fits_on_successes_only(prototype: Detector, train: RolloutSet, test: RolloutSet, seed: int) -> None:
+    """Declared ``fit_outcomes="successes"``: ``fit`` works on a training set of successes alone."""
+    try:
+        prototype.clone().fit(train.successes(), seed=seed)
+    except Exception as error:
+        raise _fail("fit-outcomes", f"declares fit_outcomes='successes', but fit() on successes alone raised "
+                                    f"{type(error).__name__}: {error}")
+
+
+#: The check of each capability, run when the detector declares it.
+CAPABILITY_CHECKS: tuple[tuple[str, Callable[[Detector, RolloutSet, RolloutSet, int], None]], ...] = (
+    ("signals", check_signals), ("diagnosis", check_diagnosis), ("streaming", check_monitor_matches_score),
+    ("persistence", check_persistence), ("native_calibration", check_native_calibration),
+)
 
 
 def _repr_params(params: dict[str, Any]) -> str:

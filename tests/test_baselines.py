@@ -33,9 +33,24 @@ CASES = {
 CONFORMANCE = {name: {**params, "epochs": 3} if "epochs" in params else params for name, (params, _, _) in CASES.items()}
 
 
+GRU_PIPELINE = {"signals", "streaming", "persistence"}
+#: What each baseline declares (harness.contracts.Capabilities) and what its fit needs.
+DECLARED = {"safe-mlp": ({"streaming"}, "both"), "safe-lstm": ({"streaming"}, "both"),
+            "stac": ({"streaming", "native_calibration"}, "any"),
+            "stac-single": ({"streaming", "native_calibration"}, "any"),
+            "gru-stac": (GRU_PIPELINE, "both"), "fiper-ace": (GRU_PIPELINE, "both"),
+            "fiper": ({"native_calibration"}, "successes"), "fail-detect": ({"streaming"}, "successes"),
+            "fail-detect-rnd": ({"streaming"}, "successes"), **{name: (GRU_PIPELINE, "both")
+                                                               for name in ("var", "knn", "cos", "grad")}}
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_baseline_passes_check_detector(name):
-    assert len(check_detector(make_detector(name, **CONFORMANCE[name]))) == 9
+def test_baseline_declares_its_capabilities_and_passes_check_detector(name):
+    detector = make_detector(name, **CONFORMANCE[name])
+    offered, outcomes = DECLARED[name]
+    assert set(detector.capabilities.offered()) == offered and detector.capabilities.fit_outcomes == outcomes
+    passed = check_detector(detector)  # the 9 checks of every detector, and one per declared capability
+    assert len(passed) == 9 + len(offered) + (outcomes == "successes")
 
 
 def _auc(name: str, effects: tuple[str, ...]) -> float:

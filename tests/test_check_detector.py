@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.contracts import Detector, StepRecord
-from harness.errors import MonitorUnavailableError
+from harness.contracts import Capabilities, Detector, StepRecord
 from harness.testing import check_detector
 
 
@@ -14,6 +13,7 @@ class ChunkSpread(Detector):
     """Reference detector: running mean of the spread of sampled chunks, offset by the training mean."""
 
     requires = ("sampled_chunks",)
+    capabilities = Capabilities(streaming=True)
 
     def __init__(self, scale: float = 1.0):
         self.scale = scale
@@ -36,7 +36,7 @@ class ChunkSpread(Detector):
             out.append(self.scale * np.cumsum(spread) / np.arange(1, rollout.length + 1))
         return out
 
-    def monitor(self):
+    def monitor(self, *, source=None):
         return _SpreadMonitor(self)
 
 
@@ -54,9 +54,12 @@ class _SpreadMonitor:
         return self.detector.scale * self.total / self.count
 
 
+BASE_CHECKS = 9  # every detector's checks; each declared capability adds its own
+
+
 def test_conforming_detector_passes_every_check():
     passed = check_detector(ChunkSpread)
-    assert len(passed) == 9
+    assert len(passed) == BASE_CHECKS + 1 and passed[-1] == "check_monitor_matches_score"
     assert check_detector(ChunkSpread(scale=2.0)) == passed
 
 
@@ -105,20 +108,107 @@ class ChangesParams(ChunkSpread):
 
 
 class MonitorDisagrees(ChunkSpread):
-    def monitor(self):
+    def monitor(self, *, source=None):
         monitor = super().monitor()
         update = monitor.update
         monitor.update = lambda record: update(record) + 0.1
         return monitor
 
 
-class NoMonitorLeaks(ChunkSpread):
-    def monitor(self):
-        raise MonitorUnavailableError("none")
+class NoMonitor(ChunkSpread):
+    capabilities = Capabilities()
+    monitor = Detector.monitor
 
-    def score(self, rollouts):
-        self._check_fitted()
-        return super().score(rollouts)
+
+class UndeclaredMonitor(ChunkSpread):
+    capabilities = Capabilities()
+
+
+class DeclaredMonitorMissing(NoMonitor):
+    capabilities = Capabilities(streaming=True)
+
+
+class MonitorWithoutSource(ChunkSpread):
+    def monitor(self):
+        return super().monitor()
+
+
+class Saved(ChunkSpread):
+    """Persistence declared and implemented."""
+
+    capabilities = Capabilities(streaming=True, persistence=True)
+
+    def get_state(self):
+        return {"offset": self.offset_}
+
+    def set_state(self, state):
+        self.offset_ = float(state["offset"])
+
+
+class SavesTheWrongState(Saved):
+    def get_state(self):
+        return {"offset": 0.0}
+
+
+class WithSignals(ChunkSpread):
+    """Per-step signals and a diagnosis declared and implemented."""
+
+    capabilities = Capabilities(streaming=True, signals=True, diagnosis=True)
+    signal_names = ("spread",)
+
+    def normalised_signals(self, rollouts):
+        return [self._spread(r.sampled_chunks)[:, None] - self.offset_ for r in rollouts]
+
+    def calibrate(self, calibration, *, alpha):
+        return self
+
+    def diagnose(self, rollouts):
+        from harness.detect.diagnosis import Diagnosis
+
+        return [Diagnosis("freeze", {}, ()) for _ in rollouts]
+
+
+class SignalsOfTheWrongWidth(WithSignals):
+    signal_names = ("spread", "missing")
+
+
+class DiagnosesAnUnknownMode(WithSignals):
+    def diagnose(self, rollouts):
+        from harness.detect.diagnosis import Diagnosis
+
+        return [Diagnosis("gremlins", {}, ()) for _ in rollouts]
+
+
+class NativeRule(ChunkSpread):
+    capabilities = Capabilities(streaming=True, native_calibration=True)
+
+    def calibrate_native(self, calibration, *, alpha):
+        self.limit_ = 0.0
+        return self
+
+    def native_alarm_steps(self, rollouts):
+        return [next((t for t, v in enumerate(s) if v > self.limit_), None) for s in self.score(rollouts)]
+
+
+class NativeRuleAlarmsAfterTheEnd(NativeRule):
+    def native_alarm_steps(self, rollouts):
+        return [r.length for r in rollouts]
+
+
+class SuccessesOnly(ChunkSpread):
+    capabilities = Capabilities(streaming=True, fit_outcomes="successes")
+
+    def fit(self, train, *, seed=0):
+        return super().fit(train.successes(), seed=seed)
+
+
+class ClaimsSuccessesButNeedsFailures(ChunkSpread):
+    capabilities = Capabilities(streaming=True, fit_outcomes="successes")
+
+    def fit(self, train, *, seed=0):
+        super().fit(train, seed=seed)
+        self.offset_ += float(np.concatenate([r.sampled_chunks.ravel() for r in train.failures()]).mean())
+        return self
 
 
 class FitsInInit(ChunkSpread):
@@ -139,7 +229,7 @@ class SpeaksFromStepFive(ChunkSpread):
     def score(self, rollouts):
         return [np.where(np.arange(len(s)) < 5, np.nan, s) for s in super().score(rollouts)]
 
-    def monitor(self):
+    def monitor(self, *, source=None):
         monitor = super().monitor()
         update = monitor.update
         monitor.update = lambda record: (lambda value: np.nan if monitor.count <= 5 else value)(update(record))
@@ -157,12 +247,22 @@ class NeverSpeaks(ChunkSpread):
 
 
 class MonitorSpeaksEarly(SpeaksFromStepFive):
-    def monitor(self):
+    def monitor(self, *, source=None):
         return ChunkSpread.monitor(self)
 
 
 def test_no_opinion_as_nan_passes_every_check():
-    assert len(check_detector(SpeaksFromStepFive)) == 9
+    assert len(check_detector(SpeaksFromStepFive)) == BASE_CHECKS + 1
+
+
+@pytest.mark.parametrize(("detector", "capability_checks"), [
+    (Saved, ["check_monitor_matches_score", "check_persistence"]),
+    (WithSignals, ["check_signals", "check_diagnosis", "check_monitor_matches_score"]),
+    (NativeRule, ["check_monitor_matches_score", "check_native_calibration"]),
+    (SuccessesOnly, ["check_monitor_matches_score", "check_fits_on_successes_only"]),
+])
+def test_each_declared_capability_is_checked(detector, capability_checks):
+    assert check_detector(detector)[BASE_CHECKS:] == capability_checks
 
 
 @pytest.mark.parametrize(("detector", "check"), [
@@ -178,6 +278,13 @@ def test_no_opinion_as_nan_passes_every_check():
     (MonitorDisagrees, "monitor"),
     (FitsInInit, "params"),
     (HidesParameter, "params"),
+    (DeclaredMonitorMissing, "capabilities"),
+    (MonitorWithoutSource, "monitor"),
+    (SavesTheWrongState, "persistence"),
+    (SignalsOfTheWrongWidth, "signals"),
+    (DiagnosesAnUnknownMode, "diagnosis"),
+    (NativeRuleAlarmsAfterTheEnd, "native"),
+    (ClaimsSuccessesButNeedsFailures, "fit-outcomes"),
 ])
 def test_each_violation_is_caught_by_its_check(detector, check):
     with pytest.raises(AssertionError, match=rf"check_detector\[{check}\]"):
@@ -190,7 +297,12 @@ def test_missing_field_message_points_at_the_fix():
 
 
 def test_a_detector_without_monitor_is_fine():
-    assert len(check_detector(NoMonitorLeaks)) == 9
+    assert len(check_detector(NoMonitor)) == BASE_CHECKS
+
+
+def test_a_method_defined_but_not_declared_warns():
+    with pytest.warns(UserWarning, match=r"defines \['monitor'\] but does not declare Capabilities\(streaming=True\)"):
+        assert "check_monitor_matches_score" not in check_detector(UndeclaredMonitor)
 
 
 def test_non_detectors_are_refused():

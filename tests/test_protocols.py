@@ -289,6 +289,24 @@ def test_a_single_class_test_set_is_not_applicable(workspace, tmp_path):
     assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"]
 
 
+def test_a_training_set_without_an_outcome_fit_needs_is_na(workspace, tmp_path):
+    """var's GRU needs both outcomes (n/a on successes alone); FAIL-Detect learns from successes (it runs)."""
+    successes_only = 'name = "successes-to-pb"\nkind = "sim-to-real"\ntarget = { domain = "sim/pybullet" }'
+    for detector, status in (('id = "var"\nparams = { hidden_size = 8, epochs = 1 }', "n/a"),
+                             ('id = "fail-detect"\nparams = { epochs = 1, hidden_size = 16 }', "ok")):
+        matrix = _one_cell_matrix(workspace, tmp_path, successes_only, detector)
+        matrix = matrix.model_copy(update={"protocols": [matrix.protocols[0].model_copy(
+            update={"source": {"policy": "a", "env": "sim:pick", "success": True}})]})
+        out = tmp_path / status.replace("/", "")
+        run_matrix(matrix, out)
+        (result,) = load_results(out)
+        assert result["status"] == status, result.get("reason")
+    assert result["sizes"]["train"] > 0
+    (refused,) = load_results(tmp_path / "na")
+    assert refused["reason"] == (f"n/a: var trains on successes and failures, and the training set holds only "
+                                 f"successes ({refused['sizes']['train']} episodes)")
+
+
 def _children(pid: int) -> list[int]:
     """Live child processes of ``pid`` (Linux /proc)."""
     found = []

@@ -78,7 +78,8 @@ def test_third_party_plugins_are_discovered_and_made(monkeypatch, installed):
 def test_third_party_detector_passes_conformance(monkeypatch, installed):
     registry = _registry_with(monkeypatch, installed, "toy")
     detector_class = registry.resolve("detectors", "toy-distance")
-    assert "check_monitor_matches_score" in check_detector(detector_class)
+    passed = check_detector(detector_class)  # it declares no capability: the checks every detector runs
+    assert passed[:2] == ["check_requires_declared", "check_capabilities_declared"] and len(passed) == 9
 
 
 def test_readme_example_plugin_installs_registers_and_conforms(monkeypatch, installed):

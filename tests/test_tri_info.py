@@ -139,14 +139,20 @@ def test_bad_parameters_fail_at_construction():
     TriInfoDetector(hidden_size=16, epochs=3, vae_epochs=3, warmup="grow", scaling="standard", clip=None),
 ], ids=["tri-info-small", "info-single-pca", "logreg", "tri-info-summary", "tri-info-v1-pipeline"])
 def test_variants_conform(detector):
-    assert len(check_detector(detector)) == 9
+    passed = check_detector(detector)
+    if isinstance(detector, TriInfoDetector):  # the GRU pipeline: signals, streaming, persistence (+ diagnosis)
+        diagnoses = detector.metrics != ("i_s_s1",)
+        assert detector.capabilities.diagnosis == diagnoses
+        assert len(passed) == 9 + 3 + diagnoses and "check_persistence" in passed
+    else:  # LogReg declares nothing beyond fit and score
+        assert not detector.capabilities.offered() and len(passed) == 9
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("detector_id", ["tri-info", "tri-info-8", "logreg", "tri-info-summary"] + [f"info:{m}" for m in (
     "h_s", "h_a", "i_s_a", "i_a_s1", "i_as_s1", "i_ss1_a", "i_s_s1", "i_a_a1")])
 def test_every_registered_variant_conforms_with_its_defaults(detector_id):
-    assert len(check_detector(detector_id)) == 9
+    assert len(check_detector(detector_id)) >= 9
 
 
 def test_registered_ids():

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.atomic import atomic_directory
-from harness.contracts import Detector
+from harness.contracts import Detector, capabilities_of
 
 FORMAT = "failbench.detector"
 VERSION = 1
@@ -28,11 +28,12 @@ STATE = "state.pt"
 
 
 def save_detector(detector: Detector, directory: str | os.PathLike[str]) -> Path:
-    """Write a fitted detector that implements ``_get_state``/``_set_state`` to ``directory``."""
+    """Write a fitted detector that declares ``persistence`` (``get_state``/``set_state``) to ``directory``."""
     import torch
 
-    if not hasattr(detector, "_get_state"):
-        raise TypeError(f"{type(detector).__name__} does not support saving (it has no _get_state method)")
+    if not capabilities_of(detector).persistence:
+        raise TypeError(f"{type(detector).__name__} does not support saving: it does not declare "
+                        f"Capabilities(persistence=True) with get_state()/set_state()")
     detector._check_fitted()
     directory = Path(directory)
     with atomic_directory(directory) as staging:
@@ -40,7 +41,7 @@ def save_detector(detector: Detector, directory: str | os.PathLike[str]) -> Path
                     "class": f"{type(detector).__module__}:{type(detector).__qualname__}",
                     "params": _jsonable(detector.get_params())}
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=1))
-        torch.save(detector._get_state(), staging / STATE)
+        torch.save(detector.get_state(), staging / STATE)
     return directory
 
 
@@ -63,7 +64,7 @@ def load_detector(directory: str | os.PathLike[str]) -> Detector:
     for part in qualname.split("."):
         cls = getattr(cls, part)
     detector = cls(**manifest["params"])
-    detector._set_state(torch.load(directory / STATE, weights_only=True))
+    detector.set_state(torch.load(directory / STATE, weights_only=True))
     return detector
 
 

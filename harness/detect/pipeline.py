@@ -21,10 +21,10 @@ from typing import Any, Self
 
 import numpy as np
 
-from harness.contracts import Detector, StepRecord
+from harness.contracts import Capabilities, Detector, StepRecord
 from harness.data import RolloutSet
 from harness.detect.conformal import FunctionalCP
-from harness.detect.diagnosis import Diagnosis, ModeDiagnoser
+from harness.detect.diagnosis import Diagnosis, ModeDiagnoser, can_diagnose
 from harness.detect.fusion import MeanFusion
 from harness.detect.gru import SignalGRU, StackedGRUStepper
 from harness.info import MetricScaler
@@ -98,6 +98,12 @@ class SignalFusionDetector(Detector):
     validation_fraction: float
     fuse: Sequence[str] | None
     diagnosis_threshold: float
+
+    @property
+    def capabilities(self) -> Capabilities:  # type: ignore[override]  # depends on the signals
+        """Signals, streaming and persistence always; diagnosis where the mode rules read these signals."""
+        return Capabilities(signals=True, diagnosis=can_diagnose(self.signal_names), streaming=True,
+                            persistence=True)
 
     # -- signal hooks ---------------------------------------------------------------------------
     @property
@@ -188,7 +194,8 @@ class SignalFusionDetector(Detector):
                 for values, curve in zip(self.normalised_signals(rollouts, clipped=False), scores)]
 
     # -- persistence (see harness.detect.persistence) --------------------------------------------
-    def _get_state(self) -> dict[str, Any]:
+    def get_state(self) -> dict[str, Any]:
+        """The fitted state as plain containers and tensors (declared ``persistence``)."""
         state: dict[str, Any] = {"scaler": self.scaler_.to_state(), "fusion": self.fusion_.to_state(),
                                  "grus": {name: gru.state_dict() for name, gru in self.grus_.items()},
                                  "signals": self._signal_state()}
@@ -197,7 +204,8 @@ class SignalFusionDetector(Detector):
             state["diagnoser"] = self.diagnoser_.to_state()
         return state
 
-    def _set_state(self, state: dict[str, Any]) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`get_state`'s output on an unfitted detector of the same parameters."""
         self._load_signal_state(state["signals"])
         self.scaler_ = MetricScaler.from_state(state["scaler"])
         self.fusion_ = MeanFusion.from_state(state["fusion"])

@@ -29,7 +29,6 @@ test set, and ``unscored`` test rollouts (no scored step) per α.
 
 from __future__ import annotations
 
-import inspect
 import platform
 import time
 import traceback
@@ -39,11 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.contracts import NativelyCalibrated, step_records
+from harness.contracts import NativelyCalibrated, capabilities_of, step_records
 from harness.data import NotApplicableError, Rollout, RolloutSet
 from harness.detect.conformal import METHODS, CalibrationSizeError, FunctionalCP, minimum_size, progress_of
-from harness.detect.diagnosis import can_diagnose
-from harness.errors import MonitorUnavailableError
 from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, first_scored_step, task_min_lengths
 from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
 from harness.info.signals import default_cache
@@ -133,7 +130,9 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
                             "moved_to_calibration": split.moved_to_calibration}
         started = time.perf_counter()
         detector = make_detector(cell.detector_id, **params)
+        capabilities = capabilities_of(detector)
         result["resolved_params"] = detector.get_params()
+        check_training_outcomes(split.train, capabilities.fit_outcomes, cell.detector_label)
         detector.fit(split.train, seed=cell.seed)
         fitted = time.perf_counter()
         calibration = split.calibration.successes()
@@ -157,7 +156,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
             result[METRICS_KEY[method]] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
                                            for alpha, cp in by_method[method].items()}
         thresholds = by_method[HEADLINE_METHOD]
-        if isinstance(detector, NativelyCalibrated):
+        if capabilities.native_calibration:
             result["native"], result["native_alphas_na"] = _native_metrics(detector, split.calibration, split.test,
                                                                            cell.alphas, shortest)
         result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
@@ -172,7 +171,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
                    "alarm_step": [first.alarm_step(curve) for curve in cut_test],
                    "diagnosed_mode": _diagnoses(detector, split.calibration, split.test, first_alpha),
                    "signals": _signals(detector, split.test)}
-        if hasattr(detector, "signal_names"):
+        if capabilities.signals:
             result["signal_names"] = list(detector.signal_names)
         return CellOutcome(result, columns)
     except NotApplicableError as error:
@@ -207,21 +206,32 @@ def _spec(cell: Cell) -> Any:
     return default_registry().entry("detectors", cell.detector_id).spec
 
 
+def check_training_outcomes(train: RolloutSet, needs: str, detector: str) -> None:
+    """Refuse, as n/a, a training set that lacks an outcome the detector's ``fit`` declares it needs."""
+    labels = set(train.labels().tolist())
+    if needs == "both" and len(labels) < 2:
+        held = "successes" if labels == {0} else "failures"
+        raise NotApplicableError(f"n/a: {detector} trains on successes and failures, and the training set holds "
+                                 f"only {held} ({len(train)} episodes)")
+    if needs == "successes" and 0 not in labels:
+        raise NotApplicableError(f"n/a: {detector} trains on successes, and the training set holds none "
+                                 f"({len(train)} episodes)")
+
+
 def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: float) -> list[str | None]:
-    """Each test rollout's diagnosed mode, for detectors whose signals the mode rules read; else None each."""
-    if not (hasattr(detector, "diagnose") and can_diagnose(getattr(detector, "signal_names", ()))):
+    """Each test rollout's diagnosed mode, for detectors that declare ``diagnosis``; else None each."""
+    if not capabilities_of(detector).diagnosis:
         return [None] * len(test)
     detector.calibrate(calibration, alpha=alpha)
     return [diagnosis.mode for diagnosis in detector.diagnose(test)]
 
 
 def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
-    """Median cost of one online monitor update over a rollout of a training policy (µs); None without a monitor."""
-    try:
-        wants_source = "source" in inspect.signature(detector.monitor).parameters
-        monitor = detector.monitor(source=rollout.info().source) if wants_source else detector.monitor()
-    except MonitorUnavailableError:
+    """Median cost of one online monitor update over a rollout of a training policy (µs); None without a
+    declared streaming monitor."""
+    if not capabilities_of(detector).streaming:
         return None
+    monitor = detector.monitor(source=rollout.info().source)
     costs = []
     for record in step_records(rollout):
         started = time.perf_counter_ns()
@@ -231,8 +241,9 @@ def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
 
 
 def _signals(detector: Any, test: RolloutSet) -> list[np.ndarray | None]:
-    """Each test rollout's normalised signals (T, m) for detectors of the GRU pipeline (the dashboard's panels)."""
-    if not hasattr(detector, "normalised_signals"):
+    """Each test rollout's normalised signals (T, m) for detectors that declare ``signals`` (the dashboard's
+    panels)."""
+    if not capabilities_of(detector).signals:
         return [None] * len(test)
     return list(detector.normalised_signals(test))
 

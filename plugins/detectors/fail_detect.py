@@ -22,7 +22,7 @@ from typing import Self
 
 import numpy as np
 
-from harness.contracts import Detector, StepRecord
+from harness.contracts import Capabilities, Detector, StepRecord
 from harness.data import RolloutSet
 from harness.detect.density import FlowMatchingDensity, RandomNetworkDistillation
 
@@ -37,6 +37,7 @@ class FailDetectDetector(Detector):
 
     requires = ("state_emb",)
     bound_fields = ("state_emb",)
+    capabilities = Capabilities(streaming=True, fit_outcomes="successes")
 
     def __init__(self, kind: str = "logpzo", hidden_size: int = 256, epochs: int = 30, batch_size: int = 256,
                  learning_rate: float = 1e-3) -> None:
@@ -76,7 +77,7 @@ class FailDetectDetector(Detector):
         self._check_shapes(rollouts)
         return [self.model_.score_samples(self._features(r.state_emb, r.actions)) for r in rollouts]
 
-    def monitor(self) -> _StepScoreMonitor:
+    def monitor(self, *, source: str | None = None) -> _StepScoreMonitor:
         """Scores each step on its own: the same number as :meth:`score` at that step."""
         self._check_fitted()
         return _StepScoreMonitor(self)

@@ -26,7 +26,7 @@ from typing import ClassVar, Self
 
 import numpy as np
 
-from harness.contracts import Detector
+from harness.contracts import Capabilities, Detector
 from harness.data import Rollout, RolloutSet
 from harness.detect.conformal import FunctionalCP, progress_of
 from harness.detect.density import RandomNetworkDistillation
@@ -53,6 +53,7 @@ class FiperDetector(Detector):
 
     requires = ("state_emb", "sampled_chunks")
     bound_fields = ("state_emb",)
+    capabilities = Capabilities(native_calibration=True, fit_outcomes="successes")
     field_hints: ClassVar[dict[str, str]] = {"sampled_chunks": chunks.SAMPLES_HINT}
 
     def __init__(self, window: int = 5, hidden_size: int = 256, epochs: int = 30, batch_size: int = 256,

@@ -28,7 +28,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 
 from harness import nets
-from harness.contracts import Detector, StepRecord
+from harness.contracts import Capabilities, Detector, StepRecord
 from harness.data import RolloutSet
 from harness.detect.gru import padded_batch
 
@@ -67,6 +67,7 @@ class SafeDetector(Detector):
 
     requires = ("latent",)
     bound_fields = ("latent",)
+    capabilities = Capabilities(streaming=True)
     field_hints: ClassVar[dict[str, str]] = {"latent": LATENT_HINT}
 
     def __init__(self, architecture: str = "mlp", hidden_size: int = 256, n_layers: int = 2, epochs: int = 100,
@@ -165,7 +166,7 @@ class SafeDetector(Detector):
             logits, _ = self._inference_model()(torch.as_tensor(x[None]))
         return _sigmoid(logits[0].numpy())
 
-    def monitor(self) -> _SafeMonitor:
+    def monitor(self, *, source: str | None = None) -> _SafeMonitor:
         """Streams the score: the running sum of the MLP's probabilities, or the LSTM carried step to step."""
         self._check_fitted()
         return _SafeMonitor(self)

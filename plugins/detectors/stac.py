@@ -19,7 +19,7 @@ from typing import ClassVar, Self
 
 import numpy as np
 
-from harness.contracts import Detector, StepRecord
+from harness.contracts import Capabilities, Detector, StepRecord
 from harness.data import RolloutSet
 from harness.detect.native import QuantileRule
 from harness.detect.fixed_signals import training_sources
@@ -37,6 +37,7 @@ class StacDetector(Detector):
     """
 
     requires = ("sampled_chunks",)
+    capabilities = Capabilities(streaming=True, native_calibration=True, fit_outcomes="any")
     field_hints: ClassVar[dict[str, str]] = {"sampled_chunks": chunks.SAMPLES_HINT}
 
     def __init__(self, variant: str = "stac", gamma: str | float = "median", drop_gripper: bool = False,

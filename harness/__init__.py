@@ -28,7 +28,7 @@ except PackageNotFoundError:  # running from a source tree that was never instal
     __version__ = "0+unknown"
 
 __all__ = ["PluginSpec", "__version__", "make_detector", "make_env", "make_policy", "monitor", "register",
-           "registered"]
+           "registered", "train_policy"]
 
 
 def _registry():  # imported lazily so `import harness` stays cheap
@@ -60,8 +60,20 @@ def monitor(detector: Any, calibration: Any, alpha: float, horizon: int, **optio
     return calibrated_monitor(detector, calibration, alpha, horizon, **options)
 
 
+def train_policy(policy_id: str, env_id: str, out: Any, /, **options: Any) -> Any:
+    """Record demonstrations in ``env_id`` and train ``policy_id`` into the new checkpoint folder ``out``, with
+    the trainer its plugin declares (``PluginSpec.trainer``); ``failbench train-policy`` calls this.
+
+    The built-in LeRobot policies take ``demos``, ``steps``, ``batch_size``, ``seed``, ``obs_mode``,
+    ``overrides`` (LeRobot config fields) and ``progress(stage, done, total, loss)``, and return what was
+    trained (``demos``, ``demo_frames``, ``steps``, ``final_loss``).
+    """
+    return _registry().trainer(policy_id)(policy_id, env_id, out, **options)
+
+
 def registered(kind: str) -> list[str]:
-    """Sorted ids that can be made, for ``kind`` in ``"detectors"``, ``"envs"``, ``"policies"``."""
+    """Sorted ids that can be made, for ``kind`` in ``"detectors"``, ``"envs"``, ``"policies"``,
+    ``"report_sections"``."""
     return _registry().ids(kind)
 
 

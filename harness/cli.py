@@ -10,7 +10,7 @@ from typing import Annotated, Any, Optional, TypeVar
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import track
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, track
 from rich.table import Table
 
 import harness
@@ -22,7 +22,17 @@ _Item = TypeVar("_Item")
 
 
 def _progress(items: Iterable[_Item], description: str = "working") -> Iterable[_Item]:
+    """A progress bar over ``items`` (for the library's ``progress`` callbacks that wrap an iterable)."""
     return track(items, description=description, console=console, transient=False)
+
+
+def _bar(*fields: str, description_width: int = 0) -> Progress:
+    """The commands' one progress-bar layout: description, bar, done/total, each of ``fields`` (task fields
+    such as a loss or a rate), elapsed time."""
+    return Progress(TextColumn(f"{{task.description:<{description_width}}}" if description_width
+                               else "{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    *(TextColumn(f"{{task.fields[{name}]}}") for name in fields), TimeElapsedColumn(),
+                    console=console)
 
 
 def _version(value: bool) -> None:
@@ -39,7 +49,8 @@ def main(version: Annotated[Optional[bool], typer.Option(
 
 @app.command("list")
 def list_plugins(
-    kind: Annotated[Optional[str], typer.Argument(help="detectors, envs or policies (default: all)")] = None,
+    kind: Annotated[Optional[str], typer.Argument(
+        help="detectors, envs, policies or report_sections (default: all).")] = None,
     id_pattern: Annotated[Optional[str], typer.Option("--id", help="Only ids matching this glob, e.g. 'tri-info*' "
                                                                    "or 'maniskill:*'.")] = None,
 ) -> None:
@@ -126,6 +137,39 @@ def check_command(detector: Annotated[str, typer.Argument(help="A registered det
                   + ", ".join(name.removeprefix("check_") for name in passed))
 
 
+store_app = typer.Typer(no_args_is_help=True, help="Look after a rollout store: find and set aside damaged files.")
+app.add_typer(store_app, name="store")
+
+
+@store_app.command("check")
+def store_check_command(
+    store: Annotated[Path, typer.Argument(help="A RolloutStore directory.")],
+    repair: Annotated[bool, typer.Option(help="Move every damaged episode file into STORE/quarantine/ (kept, not "
+                                              "deleted), so reading and appending go on.")] = False,
+) -> None:
+    """Read every episode file in full and name those that are damaged; exit 1 if any is left in place."""
+    from harness.data import RolloutStore, StoreError
+
+    try:
+        opened = RolloutStore(store)
+    except StoreError as error:
+        console.print(f"[red]{escape(str(error))}[/red]")
+        raise typer.Exit(2) from None
+    damaged = opened.check()
+    for episode in damaged:
+        console.print(escape(f"damaged: {episode.problem}"))
+    if not damaged:
+        console.print(escape(f"{store}: all {len(opened)} episode files read back whole"))
+        return
+    if not repair:
+        console.print(escape(f"{len(damaged)} damaged episode file(s); rerun with --repair to move them into "
+                             f"{store / 'quarantine'}"), style="red")
+        raise typer.Exit(1)
+    moved = opened.quarantine(damaged)
+    console.print(escape(f"moved {len(moved)} damaged file(s) into {moved[0].parent}; {len(opened)} episodes "
+                         f"remain, and collecting again records the moved episodes anew"))
+
+
 @app.command("import-lerobot")
 def import_lerobot_command(
     source: Annotated[Path, typer.Argument(help="A LeRobotDataset v3.0 folder.")],
@@ -187,7 +231,8 @@ def export_lerobot_command(
 
 @app.command("train-policy")
 def train_policy_command(
-    policy: Annotated[str, typer.Option(help="lerobot-act or lerobot-diffusion.")],
+    policy: Annotated[str, typer.Option(help="A policy whose plugin declares a trainer (lerobot-act, "
+                                             "lerobot-diffusion).")],
     env: Annotated[str, typer.Option(help="Environment id whose scripted expert records the demonstrations.")],
     out: Annotated[Path, typer.Option("--out", help="New checkpoint folder.")],
     demos: Annotated[int, typer.Option(help="Successful expert demonstrations to record.")] = 50,
@@ -199,13 +244,11 @@ def train_policy_command(
         "--set", help="Override a LeRobot config field, KEY=VALUE with a JSON value (repeatable).")] = None,
 ) -> None:
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from plugins.policies.training import train_policy
+    from harness import train_policy
+    from harness.errors import FailbenchError
 
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[loss]}"), TimeElapsedColumn(), console=console) as bar:
+    with _bar("loss") as bar:
         tasks = {"demos": bar.add_task("recording demos", total=demos, loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}
 
@@ -215,8 +258,8 @@ def train_policy_command(
         try:
             info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
                                 obs_mode=obs_mode, overrides=overrides, progress=report)
-        except ValueError as error:
-            console.print(f"[red]error:[/red] {error}")
+        except (ValueError, FailbenchError) as error:
+            console.print(f"[red]error:[/red] {escape(str(error))}")
             raise typer.Exit(2) from None
     console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {env} for {info.steps} "
                   f"steps, final loss {info.final_loss:.4f} -> {out}")
@@ -249,8 +292,6 @@ def collect_command(
         min=1)] = None,
 ) -> None:
     """Collect rollouts in parallel into a store; rerun the same command to resume (no duplicates, no gaps)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from harness.collect.collector import PolicyRef, collect
 
     options = dict(_parse_mapping(item, "--option", form="KEY=VALUE", json_values=True) for item in option or [])
@@ -258,8 +299,7 @@ def collect_command(
         ref = PolicyRef.parse(policy, options, name=name)
     except ValueError as error:
         raise typer.BadParameter(str(error), param_hint="--policy") from None
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), console=console) as bar:
+    with _bar("rate") as bar:
         task = bar.add_task(escape(f"{ref.name} on {env}"), total=None, rate="")
 
         def report(state) -> None:
@@ -299,8 +339,6 @@ def run_command(
     A cell is keyed by its configuration, its episodes and the code behind it (the detector plugin's
     distribution, version and source, and failbench's), so a changed plugin reruns its cells only.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from harness.protocols import EXECUTORS, MatrixError, load_matrix, run_matrix
     from harness.report.terminal import cells_table, first_errors
 
@@ -311,8 +349,7 @@ def run_command(
     except MatrixError as error:
         console.print(f"[red]{error}[/red]")
         raise typer.Exit(2) from None
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console) as bar:
+    with _bar() as bar:
         task = bar.add_task("cells", total=None)
 
         ran: list[dict] = []
@@ -344,17 +381,20 @@ def run_command(
 def report_command(
     run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
     out: Annotated[Optional[Path], typer.Option(help="Report folder (default RUN_DIR/report).")] = None,
-    correlation: Annotated[bool, typer.Option(help="Also the metric-correlation heatmap per store "
-                                                   "(reads the stores).")] = True,
+    store_figures: Annotated[bool, typer.Option(
+        help="Let report sections draw figures that read the stores' episodes (slow), such as Tri-Info's "
+             "metric correlation per store.")] = True,
 ) -> None:
-    """Tables (CSV) and figures (PNG) of a run: BA curves, AUC, alpha, sensitivity, ablations, latency, modes."""
-    from harness.report import RunDirectoryError, write_report
+    """Tables (CSV) and figures (PNG) of a run: BA curves, AUC, alpha, calibration, floors, latency, modes, and
+    the sections of the plugins whose detectors ran (Tri-Info's ablations and sweeps)."""
+    from harness.errors import FailbenchError
+    from harness.report import write_report
     from harness.report.terminal import headline_tables
 
     try:
-        report = write_report(run_dir, out, correlation=correlation, progress=_progress)
-    except RunDirectoryError as error:
-        console.print(f"[red]{error}[/red]")
+        report = write_report(run_dir, out, store_figures=store_figures, progress=_progress)
+    except FailbenchError as error:  # an unreadable run file, a report section that fails or is unavailable
+        console.print(f"[red]{escape(str(error))}[/red]")
         raise typer.Exit(2) from None
     folder = out or run_dir / "report"
     for table in headline_tables(report.tables):
@@ -373,13 +413,13 @@ def publish_command(
                                                   dir_okay=False)] = None,
 ) -> None:
     """Publish a run as a leaderboard: Markdown, CSV, JSON and a static HTML site (no network assets)."""
+    from harness.errors import FailbenchError
     from harness.leaderboard import publish
-    from harness.report import RunDirectoryError
 
     try:
         published = publish(run_dir, out, name=name, notes=notes)
-    except RunDirectoryError as error:
-        console.print(f"[red]{error}[/red]")
+    except FailbenchError as error:
+        console.print(f"[red]{escape(str(error))}[/red]")
         raise typer.Exit(2) from None
     console.print(f"leaderboard -> {out}/README.md, {len(published.pages)} HTML pages ({out}/index.html)")
 
@@ -416,12 +456,9 @@ def dashboard_command(
 @app.command()
 def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("runs/demo")) -> None:
     """The quickstart: train a tiny ACT, collect rollouts, run a mini matrix, publish a leaderboard page."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from harness.demo import run_demo
 
-    with Progress(TextColumn("{task.description:<24}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console) as bar:
+    with _bar(description_width=24) as bar:
         stages: dict[str, Any] = {}
 
         def report(stage: str, done: int, total: int | None) -> None:
@@ -447,11 +484,12 @@ def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs."
 
 
 def run() -> None:
-    """Console-script entry point with readable errors instead of tracebacks for failbench's own errors."""
-    from harness.errors import FailbenchDataError, FailbenchError
+    """Console-script entry point with readable errors instead of tracebacks for failbench's own errors (every
+    one derives from :class:`~harness.errors.FailbenchError`)."""
+    from harness.errors import FailbenchError
 
     try:
         app()
-    except (FailbenchError, FailbenchDataError, FileExistsError, FileNotFoundError) as error:
+    except (FailbenchError, FileExistsError, FileNotFoundError) as error:
         console.print(f"[red]error:[/red] {error}")
         raise SystemExit(2) from None

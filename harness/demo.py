@@ -112,7 +112,7 @@ def run_demo(out: str | Path, *, seed: int = 0, progress: StageProgress = _quiet
     out = Path(out)
     checkpoint = out / "checkpoints" / "act-pick"
     if not checkpoint.exists():
-        from plugins.policies.training import train_policy
+        from harness import train_policy
 
         train_policy("lerobot-act", ENV, checkpoint, demos=DEMOS, steps=TRAIN_STEPS, seed=seed, overrides=TINY_ACT,
                      progress=lambda stage, done, total, loss: progress(f"ACT: {stage}", done, total))

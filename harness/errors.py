@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from harness.data.errors import (
     FailbenchDataError,
+    FailbenchError,
     MissingFieldError,
     NotApplicableError,
     RolloutValidationError,
@@ -14,10 +15,6 @@ __all__ = [
     "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError", "MonitorUnavailableError",
     "NotApplicableError", "NotFittedError", "PluginUnavailableError", "RolloutValidationError", "StoreError", "UnknownPluginError",
 ]
-
-
-class FailbenchError(Exception):
-    """Base class of failbench's non-data errors."""
 
 
 class UnknownPluginError(FailbenchError, KeyError):

@@ -18,6 +18,10 @@ group, the same way for built-in and third-party plugins::
 Keep the plugin module light: ``target`` is a ``"module:attribute"`` string
 that is imported only when the plugin is used, so listing plugins never
 imports torch, sapien or lerobot.
+
+Four kinds register this way: detectors, environments, policies (a policy
+that trains here names its ``trainer``) and report sections (a detector
+family's own tables, :mod:`harness.report.sections`).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ KIND_HOOKS: dict[str, str] = {
     "detectors": "failbench_register_detectors",
     "envs": "failbench_register_envs",
     "policies": "failbench_register_policies",
+    "report_sections": "failbench_register_report_sections",
 }
 
 hookspec = pluggy.HookspecMarker(PROJECT_NAME)
@@ -62,6 +67,16 @@ class PluginSpec:
         floor: for a detector, the id of its sanity floor: a simpler detector on the same information
             that it must do at least as well as (``tri-info``'s is ``tri-info-summary``). The report
             compares the two on every protocol where both ran and flags where the floor is higher.
+        floor_match: for a detector with a floor, the parameters on which a floor cell must agree with
+            the detector's cell to be its floor (``tri-info``'s: ``metrics``, so a single-metric variant
+            is judged against the floor on that metric); default none: any floor cell of the protocol
+            and seed, the one run at the floor's defaults first.
+        ood_params: for a detector, parameters used under out-of-distribution protocols (every kind
+            but in-domain) unless the matrix sets them (Tri-Info's smaller GRU and refitted
+            projections of an unseen source).
+        trainer: for a policy, the function ``failbench train-policy`` calls to record demonstrations
+            and train a checkpoint (``"module:function"``, imported when used; see
+            :func:`harness.train_policy`); None for a policy that is not trained here.
         code: for a detector, the modules or packages whose source its scores depend on (default: the
             package of ``target``). Their hash is part of every cell's key, so edited code never reuses
             the results of the old code (see :mod:`harness.provenance`).
@@ -75,6 +90,9 @@ class PluginSpec:
     defaults: dict[str, Any] = field(default_factory=dict)
     floor: str | None = None
     code: tuple[str, ...] = ()
+    floor_match: tuple[str, ...] = ()
+    ood_params: dict[str, Any] = field(default_factory=dict)
+    trainer: str | Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id or self.id != self.id.strip():
@@ -84,6 +102,9 @@ class PluginSpec:
         object.__setattr__(self, "requires", tuple(self.requires))
         object.__setattr__(self, "dependencies", tuple(self.dependencies))
         object.__setattr__(self, "code", tuple(self.code))
+        object.__setattr__(self, "floor_match", tuple(self.floor_match))
+        if isinstance(self.trainer, str) and ":" not in self.trainer:
+            raise ValueError(f"plugin {self.id!r}: trainer must look like 'module:function', got {self.trainer!r}")
 
 
 @hookspec
@@ -98,4 +119,11 @@ def failbench_register_envs() -> list[PluginSpec]:
 
 @hookspec
 def failbench_register_policies() -> list[PluginSpec]:
-    """Return the policies this plugin provides."""
+    """Return the policies this plugin provides (``trainer`` names how ``failbench train-policy`` trains one)."""
+
+
+@hookspec
+def failbench_register_report_sections() -> list[PluginSpec]:
+    """Return the report sections this plugin contributes: each ``target`` a
+    :class:`~harness.report.sections.ReportSection` subclass, built by ``failbench report`` when one of the
+    detectors it names ran."""

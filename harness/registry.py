@@ -25,7 +25,7 @@ from harness.plugins import ENTRY_POINT_GROUP, KIND_HOOKS, PROJECT_NAME, PluginS
 from harness.provenance import Provenance, default_code, source_hash
 
 KINDS: tuple[str, ...] = tuple(KIND_HOOKS)
-_SINGULAR = {"detectors": "detector", "envs": "environment", "policies": "policy"}
+_SINGULAR = {"detectors": "detector", "envs": "environment", "policies": "policy", "report_sections": "report section"}
 
 
 @dataclass
@@ -190,20 +190,17 @@ class Registry:
             raise PluginUnavailableError(
                 f"{_SINGULAR[kind]} {plugin_id!r} needs {', '.join(missing)}, which is not installed "
                 f"(registered by {entry.source})")
-        target = entry.spec.target
-        if not isinstance(target, str):
-            return target
-        module_name, _, attribute = target.partition(":")
-        try:
-            factory = importlib.import_module(module_name)
-            for part in attribute.split("."):
-                factory = getattr(factory, part)
-        except Exception as error:
-            entry.error = _error_text(error)
-            raise PluginUnavailableError(
-                f"{_SINGULAR[kind]} {plugin_id!r} failed to import {target} "
-                f"(registered by {entry.source}): {entry.error}") from error
-        return factory
+        return _import_target(entry, entry.spec.target)
+
+    def trainer(self, policy_id: str) -> Callable[..., Any]:
+        """Import and return the function that trains policy ``policy_id`` (its spec's ``trainer``)."""
+        entry = self.entry("policies", policy_id)
+        if entry.spec.trainer is None:
+            trainable = [e.id for e in self.entries("policies") if e.spec.trainer is not None]
+            raise PluginUnavailableError(f"policy {policy_id!r} (registered by {entry.source}) declares no trainer; "
+                                         f"policies that train here: {', '.join(trainable) or 'none'}")
+        self.resolve("policies", policy_id)  # its dependencies, checked the same way
+        return _import_target(entry, entry.spec.trainer)
 
     def make(self, kind: str, plugin_id: str, /, **params: Any) -> Any:
         """A ready instance of ``plugin_id``.
@@ -220,6 +217,24 @@ class Registry:
         task = plugin_id.split(":", 1)[1] if ":" in plugin_id else plugin_id
         seed = arguments.pop("seed", 0)
         return factory().make(task, seed=seed, **arguments)
+
+
+def _import_target(entry: RegistryEntry, target: str | Callable[..., Any]) -> Callable[..., Any]:
+    """``target`` itself, or the object a ``"module:attribute"`` string names; an import failure marks the
+    entry broken and names it."""
+    if not isinstance(target, str):
+        return target
+    module_name, _, attribute = target.partition(":")
+    try:
+        found: Any = importlib.import_module(module_name)
+        for part in attribute.split("."):
+            found = getattr(found, part)
+    except Exception as error:
+        entry.error = _error_text(error)
+        raise PluginUnavailableError(
+            f"{_SINGULAR[entry.kind]} {entry.id!r} failed to import {target} "
+            f"(registered by {entry.source}): {entry.error}") from error
+    return found
 
 
 def _check_kind(kind: str) -> None:

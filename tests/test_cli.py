@@ -38,7 +38,8 @@ def test_version_from_the_installed_script():
 
 def test_list_shows_every_kind():
     output = _invoke("list")
-    assert all(kind in output for kind in ("detectors", "envs", "policies"))
+    assert all(kind in output for kind in ("detectors", "envs", "policies", "report_sections"))
+    assert "tri-info-studies" in _invoke("list", "report_sections")
     assert "envs" in _invoke("list", "envs") and "policies" not in _invoke("list", "envs")
 
 

@@ -8,7 +8,7 @@ import pytest
 from harness.detect.diagnosis import ModeDiagnoser
 from harness.detect.fusion import MeanFusion
 from harness.detect.gru import SignalGRU, StackedGRUStepper
-from harness.detect.logreg import feature_results_table, subset_search
+from plugins.detectors.step_logreg import feature_results_table, subset_search
 from harness.errors import NotFittedError
 
 

@@ -183,7 +183,8 @@ def test_paired_auc_gap_reads_the_interval_not_the_point():
 def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     """The floor table joins a detector's and its floor's test rollouts per seed, and flags only a real gap.
 
-    ``det a`` runs on another metric set than the floor's only entry, so it has no floor to be judged by."""
+    The detector's plugin declares ``floor_match=("metrics",)``: ``det a`` runs on another metric set than the
+    floor's only entry, so it has no floor to be judged by."""
     import pandas as pd
 
     from harness.report.tables import floor_table
@@ -197,7 +198,8 @@ def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
             cell = f"{detector}-{seed}"
             cells.append({"rule": "fcp", "cell": cell, "protocol_label": "p", "detector": detector,
                           "detector_id": detector.split()[0], "seed": seed, "auc": 0.0, "floor": floor,
-                          "metrics": metrics})
+                          "floor_match": ("metrics",) if floor else (),
+                          "params": {"metrics": metrics.split(","), "window": 30}})
             for index, label in enumerate(labels):
                 curve = np.r_[np.nan, strength * label + rng.normal(size=9), 99.0]  # the last step is cut off
                 rollouts.append({"cell": cell, "episode_id": f"e{index}", "label": int(label), "scores": curve,

@@ -19,7 +19,7 @@ from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.diagnosis import MODES
 from harness.protocols import MatrixError, Protocol, expand, load_matrix, load_results, run_matrix
 from harness.report.frame import read_run
-from harness.rundir import RunDirectoryError
+from harness.rundir import RESULT_FIELDS, RunDirectoryError
 
 MATRIX = """
 name = "tiny"
@@ -167,7 +167,8 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
 
     stale = out / "cells" / ok["cell"]
     result = json.loads((stale / "result.json").read_text())
-    (stale / "result.json").write_text(json.dumps({**result, "status": "error"}))
+    (stale / "result.json").write_text(json.dumps({**result, "status": "error", "reason": "RuntimeError: boom",
+                                                   "stage": "fit", "traceback": "..."}))
     rerun = run_matrix(matrix, out)
     assert rerun.skipped == 23 and rerun.counts == {"ok": 1}
     assert json.loads((stale / "result.json").read_text())["metrics"] == ok["metrics"]
@@ -178,6 +179,13 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
         run_matrix(matrix, out)
     with pytest.raises(RunDirectoryError, match=named):
         read_run(out)
+    for broken, problem in (({**result, "status": "done"}, r"status 'done' is none of \['ok', 'n/a', 'error'\]"),
+                            ({**result, "schema_version": 99}, "result schema version 99 is newer"),
+                            ({k: v for k, v in result.items() if k != "metrics"},
+                             r"a cell result with status 'ok' lacks \['metrics'\]")):
+        (stale / "result.json").write_text(json.dumps(broken))  # every result is checked against the schema
+        with pytest.raises(RunDirectoryError, match=re.escape(str(stale / "result.json")) + ": " + problem):
+            read_run(out)
 
 
 @pytest.fixture(scope="module")
@@ -252,7 +260,8 @@ def test_run_exits_nonzero_and_names_the_first_error_of_each_kind(workspace, tmp
     result = CliRunner().invoke(app, ["run", str(matrix), "--out", str(tmp_path / "run")], terminal_width=200)
     assert result.exit_code == 1, result.output
     assert "12 cell(s) errored (2 kind(s)); the first of each:" in result.output
-    assert "RuntimeError in 6 cell(s)" in result.output and "LookupError in 6 cell(s)" in result.output
+    assert "RuntimeError in 6 cell(s) at the fit stage" in result.output
+    assert "LookupError in 6 cell(s) at the fit stage" in result.output
     assert "runtime failure on purpose" in result.output and "lookup failure on purpose" in result.output
     assert result.output.count("result.json") == 2
 
@@ -286,7 +295,7 @@ def test_a_single_class_test_set_is_not_applicable(workspace, tmp_path):
                               'id = "var"\nparams = { hidden_size = 8, epochs = 1 }')
     summary = run_matrix(matrix, tmp_path / "run")
     (result,) = load_results(tmp_path / "run")
-    assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"]
+    assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"] and result["stage"] == "split"
 
 
 def test_a_training_set_without_an_outcome_fit_needs_is_na(workspace, tmp_path):
@@ -301,10 +310,39 @@ def test_a_training_set_without_an_outcome_fit_needs_is_na(workspace, tmp_path):
         run_matrix(matrix, out)
         (result,) = load_results(out)
         assert result["status"] == status, result.get("reason")
+        assert set(result) <= set(RESULT_FIELDS), set(result) - set(RESULT_FIELDS)  # the schema names every key
     assert result["sizes"]["train"] > 0
     (refused,) = load_results(tmp_path / "na")
-    assert refused["reason"] == (f"n/a: var trains on successes and failures, and the training set holds only "
+    assert refused["stage"] == "fit" and refused["reason"] == (f"n/a: var trains on successes and failures, and the training set holds only "
                                  f"successes ({refused['sizes']['train']} episodes)")
+
+
+def test_each_stage_of_a_cell_runs_alone(workspace, tmp_path):
+    from harness.protocols.cells import (
+        STAGES,
+        CellRun,
+        calibrate_stage,
+        evaluate_stage,
+        fit_stage,
+        score_stage,
+        split_stage,
+    )
+
+    assert [name for name, _ in STAGES] == ["split", "fit", "score", "calibrate", "evaluate", "diagnose", "time"]
+    matrix = _one_cell_matrix(workspace, tmp_path, 'name = "id-a"\nkind = "in-domain"',
+                              'id = "var"\nparams = { window = 10, hidden_size = 8, epochs = 1 }')
+    (cell,) = expand(matrix)
+    run = CellRun(cell, RolloutStore(workspace / "store").read(), dict(cell.params), {})
+    split_stage(run)
+    assert run.result["sizes"]["test"] == len(run.split.test) and run.detector is None
+    fit_stage(run)
+    assert run.detector.is_fitted() and run.result["timings"]["fit_s"] > 0
+    score_stage(run)
+    assert len(run.cut_test) == len(run.split.test) and run.result["first_scored_step"] == 9  # W = 10
+    calibrate_stage(run)
+    assert set(run.thresholds) == {"band", "pointwise"} and list(run.thresholds["band"]) == [0.2]
+    evaluate_stage(run)
+    assert 0 <= run.result["metrics"]["0.2"]["auc"] <= 1 and len(run.columns["alarm_step"]) == len(run.split.test)
 
 
 def _children(pid: int) -> list[int]:

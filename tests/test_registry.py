@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from sklearn.metrics import roc_auc_score
 
@@ -85,12 +86,15 @@ def test_third_party_detector_passes_conformance(monkeypatch, installed):
 def test_readme_example_plugin_installs_registers_and_conforms(monkeypatch, installed):
     """The README's detector-plugin example is this package, file for file, and it works once pip-installed."""
     readme = (Path(__file__).parents[1] / "README.md").read_text()
-    for path in ("pyproject.toml", "failbench_example/plugin.py", "failbench_example/detector.py"):
+    for path in ("pyproject.toml", "failbench_example/plugin.py", "failbench_example/detector.py",
+                 "failbench_example/report.py"):
         assert (DISTS / "example" / path).read_text().strip() in readme, f"README's copy of {path} is stale"
     registry = _registry_with(monkeypatch, installed, "example")
     entry = registry.entry("detectors", "action-jerk")
     assert entry.status == "ok" and "failbench-example 0.1.0" in entry.source
-    check_detector(registry.resolve("detectors", "action-jerk"))
+    passed = check_detector(registry.resolve("detectors", "action-jerk"))  # each declared capability checked
+    assert passed[-4:] == ["check_signals", "check_diagnosis", "check_persistence", "check_fits_on_successes_only"]
+    assert registry.entry("report_sections", "action-jerk-smoothing").status == "ok"
     rollouts = make_synthetic_rollouts(60, seed=0)
     train, test = rollouts.split((0.5, 0.5), seed=0)
     detector = registry.make("detectors", "action-jerk").fit(train)
@@ -150,6 +154,29 @@ def test_harness_entry_points_make_a_registered_detector(monkeypatch, installed)
     assert "toy-registered-here" in harness.registered("detectors")
     assert isinstance(harness.make_detector("toy-registered-here"), failbench_toy_impl.DistanceToSuccess)
     check_detector("toy-registered-here")
+
+
+def test_train_policy_dispatches_to_the_trainer_its_plugin_declares(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+
+    monkeypatch.setattr("harness.registry._default", None)
+    calls = []
+
+    def trainer(policy_id, env_id, out, **options):
+        calls.append((policy_id, env_id, out, options))
+        return "trained"
+
+    harness.register("policies", "trainable-here", "plugins.policies.scripted:ScriptedPolicy", trainer=trainer)
+    assert harness.train_policy("trainable-here", "toy:line", tmp_path / "ckpt", steps=3) == "trained"
+    assert calls == [("trainable-here", "toy:line", tmp_path / "ckpt", {"steps": 3})]
+    with pytest.raises(PluginUnavailableError, match=r"policy 'scripted' .* declares no trainer; policies that "
+                                                     r"train here: lerobot-act, lerobot-diffusion, trainable-here"):
+        harness.train_policy("scripted", "pybullet:pick_cube", tmp_path / "other")
+    result = CliRunner().invoke(app, ["train-policy", "--policy", "scripted", "--env", "pybullet:pick_cube",
+                                      "--out", str(tmp_path / "cli")], terminal_width=200)
+    assert result.exit_code == 2 and "declares no trainer" in result.output and not (tmp_path / "cli").exists()
 
 
 def _run(args, installed, *names, code=None):
@@ -234,10 +261,17 @@ def test_a_changed_plugin_reruns_its_cells_and_only_its_cells(tmp_path, installe
     matrix, run = tmp_path / "matrix.toml", tmp_path / "run"
     matrix.write_text(STALE_MATRIX)
     checked = _failbench(installed["example"], "check", "action-jerk")
-    assert checked.returncode == 0 and "action-jerk passes all 9 conformance checks" in checked.stdout
+    assert checked.returncode == 0 and "action-jerk passes all 13 conformance checks" in checked.stdout
     first = _failbench(installed["example"], "run", str(matrix), "--out", str(run))
     assert first.returncode == 0, first.stdout + first.stderr
     before = _cells(run)
+    # what its declarations buy the plugin: signals stored for the dashboard, its diagnosis in the results
+    assert before["action-jerk"]["signal_names"] == ["change_z"]
+    scores = pd.read_parquet(run / "cells" / before["action-jerk"]["cell"] / "scores.parquet")
+    assert set(scores["diagnosed_mode"]) <= {"freeze", "unknown"} and scores["signals"].notna().all()
+    drawn = _failbench(installed["example"], "dashboard", str(run), "--detector", "action-jerk", "--out",
+                       str(tmp_path / "dash"))
+    assert drawn.returncode == 0 and list((tmp_path / "dash").glob("*.png")), drawn.stdout + drawn.stderr
     auc = before["var"]["metrics"]["0.2"]
     assert f"{auc['auc']:.3f} [{auc['auc_ci'][0]:.3f}, {auc['auc_ci'][1]:.3f}]" in first.stdout  # the AUC table
     assert before["action-jerk"]["provenance"]["plugin"]["version"] == "0.1.0"
@@ -263,7 +297,11 @@ def test_a_changed_plugin_reruns_its_cells_and_only_its_cells(tmp_path, installe
     assert published.returncode == 0, published.stdout + published.stderr
     board = json.loads((tmp_path / "board" / "leaderboard.json").read_text())
     assert board["plugins"]["failbench-example"] == "0.2.0" and "failbench" in board["plugins"]
-    assert "`failbench-example` 0.2.0" in (tmp_path / "board" / "README.md").read_text()
+    readme = (tmp_path / "board" / "README.md").read_text()
+    assert "`failbench-example` 0.2.0" in readme
+    # its report section, through the hook: a table of its own on the board, and none of Tri-Info's
+    assert "## Action jerk: AUC against its smoothing" in readme and "Tri-Info metric sets" not in readme
+    assert (tmp_path / "board" / "report" / "action_jerk_smoothing.csv").exists()
 
 
 def test_source_hash_follows_the_code_not_its_location(tmp_path, monkeypatch):

@@ -132,9 +132,10 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     assert set(alpha["rule"]) == {"fcp", "fcp-pointwise", "native"} and set(alpha.loc[alpha["rule"] == "native", "detector"]) == {"stac"}
     assert set(report.tables["ba_curves"]["progress"]) == {round(p / 10, 1) for p in range(1, 11)}
 
-    latency = report.tables["latency"].set_index(["detector_id", "window"])
-    assert {("tri-info", "10"), ("tri-info", "20"), ("stac", "–")} <= set(latency.index)
-    assert (latency.loc[[("tri-info", "10"), ("stac", "–")], "monitor_us_median"] > 0).all()
+    latency = report.tables["latency"].set_index("detector")  # a row per label: each swept W its own
+    assert {"tri-info[window=10]", "tri-info[window=20]", "stac"} <= set(latency.index)
+    assert (latency.loc[["tri-info[window=10]", "stac"], "monitor_us_median"] > 0).all()
+    assert list(report.sections) == ["tri-info-studies"]  # the Tri-Info plugin's section, through the hook
 
     accuracy = report.tables["attribution_accuracy"].set_index("detector")
     assert set(accuracy.index) == {"tri-info[window=10]", "tri-info[window=20]"}  # the single-signal GRU cannot name
@@ -236,10 +237,10 @@ def test_dashboard_and_gallery(run, tmp_path):
 
 def test_cli_report_publish_and_dashboard(run, tmp_path):
     runner = CliRunner()
-    result = runner.invoke(app, ["report", str(run), "--out", str(tmp_path / "r"), "--no-correlation"])
+    result = runner.invoke(app, ["report", str(run), "--out", str(tmp_path / "r"), "--no-store-figures"])
     assert result.exit_code == 0, result.output
     assert "AUC (max-pooled), mean over seeds" in result.output and "no rows, not written: " in result.output
-    auc = write_report(run, tmp_path / "again", correlation=False).tables["auc"]
+    auc = write_report(run, tmp_path / "again", store_figures=False).tables["auc"]
     first = auc.iloc[0]
     assert f"{first['auc_mean']:.3f}" in result.output  # the numbers, not only file counts
     assert (tmp_path / "r" / "auc.csv").exists() and not (tmp_path / "r" / "correlation_main.csv").exists()
@@ -250,9 +251,46 @@ def test_cli_report_publish_and_dashboard(run, tmp_path):
     assert result.exit_code == 2 and "no matrix.json" in result.output
 
 
+def test_a_run_without_tri_info_gets_none_of_its_tables_or_figures(run, tmp_path):
+    """Tri-Info's section applies only when one of its detectors ran: a run of stac alone writes none of it."""
+    stac_only = tmp_path / "stac-run"
+    shutil.copytree(run, stac_only, ignore=lambda folder, names: [
+        name for name in names if (run / "cells" / name / "result.json").exists()
+        and json.loads((run / "cells" / name / "result.json").read_text())["detector_id"] != "stac"])
+    report = write_report(stac_only, tmp_path / "report")
+    written = set(report.files["csv"]) | set(report.files["png"]) | set(report.files["empty"])
+    assert report.sections == {} and "auc.csv" in written and "latency.csv" in written
+    assert not {name for name in written if name.startswith(("sensitivity", "ablation", "logreg_vs_gru",
+                                                              "correlation", "traces"))}
+
+
+def test_a_report_section_that_fails_or_reuses_a_name_is_named(run, monkeypatch, tmp_path):
+    from harness.report import ReportSectionError, build_tables
+    from harness.report.sections import ReportSection, ReportTable
+
+    class Failing(ReportSection):
+        detectors = ("stac",)
+
+        def tables(self, run):
+            raise KeyError("window")
+
+    class Clashing(Failing):
+        def tables(self, run):
+            return [ReportTable("auc", "AUC again", pd.DataFrame({"x": [1]}))]
+
+    for section, message in ((Failing, r"report section 'mine' \(Failing\) failed on .*: KeyError: 'window'"),
+                             (Clashing, r"report section 'mine': table name 'auc' is already taken")):
+        monkeypatch.setattr("harness.registry._default", None)
+        harness.register("report_sections", "mine", section)
+        with pytest.raises(ReportSectionError, match=message):
+            build_tables(run)
+    result = CliRunner().invoke(app, ["report", str(run), "--out", str(tmp_path / "r")], env={"COLUMNS": "300"})
+    assert result.exit_code == 2 and "table name 'auc' is already taken" in result.output  # named, no traceback
+
+
 def test_sensitivity_holds_the_other_parameter_at_its_default():
     """A W sweep at k = 5 and a k sweep at W = 30 share the default cell; neither line mixes in the other sweep."""
-    from harness.report.tables import sensitivity_table
+    from plugins.detectors.report import sensitivity_table
 
     triplet = ",".join(TRIPLET)
     grid = [(30, 5, 0.70), (10, 5, 0.60), (20, 5, 0.65), (30, 3, 0.50), (30, 8, 0.90)]
@@ -266,7 +304,7 @@ def test_sensitivity_holds_the_other_parameter_at_its_default():
 
 
 def test_ablation_rows_use_the_default_window_and_k_on_shared_protocols():
-    from harness.report.tables import ablation_table
+    from plugins.detectors.report import ablation_table
 
     triplet = ",".join(TRIPLET)
     rows = [(triplet, 30, 5, 0.70), (triplet, 30, 5, 0.72), (triplet, 10, 5, 0.30), (triplet, 30, 8, 0.90),

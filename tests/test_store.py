@@ -113,6 +113,31 @@ def test_corrupt_file_error_names_the_file(store):
         RolloutStore(store.path).read()
 
 
+def test_a_truncated_episode_is_named_and_quarantined_so_reading_and_appending_go_on(store):
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+
+    for name in ("a", "b", "c"):
+        store.append(make_rollout(name))
+    damaged = store.episode_path("b")
+    damaged.write_bytes(damaged.read_bytes()[:-200])  # a full disk cut the file short
+    with pytest.raises(StoreError, match=r"b\.parquet: unreadable Parquet file.*store check .* --repair"):
+        RolloutStore(store.path).append(make_rollout("d"))
+    runner = CliRunner()
+    checked = runner.invoke(app, ["store", "check", str(store.path)], env={"COLUMNS": "300"})
+    assert checked.exit_code == 1 and "damaged: " in checked.output and "b.parquet" in checked.output
+    assert damaged.exists()  # nothing moved without --repair
+    repaired = runner.invoke(app, ["store", "check", str(store.path), "--repair"], env={"COLUMNS": "300"})
+    assert repaired.exit_code == 0 and "moved 1 damaged file(s)" in repaired.output, repaired.output
+    kept = store.path / "quarantine" / damaged.name
+    assert kept.exists() and not damaged.exists()  # set aside, not deleted
+    reopened = RolloutStore(store.path)
+    reopened.append(make_rollout("d"))
+    assert reopened.read().episode_ids == ["a", "c", "d"] and reopened.check() == []
+    assert runner.invoke(app, ["store", "check", str(store.path)]).exit_code == 0
+
+
 def test_non_finite_values_written_by_another_tool_name_file_episode_field(store):
     path = store.append(make_rollout("ep-x"))
     table = pq.read_table(path)

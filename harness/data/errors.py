@@ -7,7 +7,12 @@ rollout can be found and fixed without a debugger.
 from __future__ import annotations
 
 
-class FailbenchDataError(ValueError):
+class FailbenchError(Exception):
+    """Base class of every error failbench raises on purpose (defined here, in the lowest layer, so that the
+    data errors can derive from it; :mod:`harness.errors` exports it with all the others)."""
+
+
+class FailbenchDataError(FailbenchError, ValueError):
     """Base class of every data-layer error."""
 
 

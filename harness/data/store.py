@@ -5,6 +5,7 @@ Layout of a store directory::
     STORE/
       failbench_store.json            {"format": "failbench.rollouts", "schema_version": 1}
       episodes/<quoted episode_id>.parquet
+      quarantine/<file>.parquet       damaged episode files moved aside by ``failbench store check --repair``
 
 Each episode file has one row per step. Columns:
 
@@ -31,6 +32,12 @@ An append writes a hidden temporary file in ``episodes/``, syncs it, then
 hard-links it to its final name (which fails if the episode already exists)
 and removes the temporary. A writer killed at any point leaves either the
 whole episode or no episode; readers ignore leftover temporaries.
+
+A file damaged from outside (truncated by a full disk, overwritten) stops
+reading and appending with an error naming it; :meth:`RolloutStore.check`
+finds every such file and :meth:`RolloutStore.quarantine` moves them into
+``quarantine/`` (never deleting them), after which the store reads and
+appends again and a resumed collection records those episodes anew.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ import json
 import os
 import uuid
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
@@ -56,6 +64,7 @@ SCHEMA_VERSION = 1
 FORMAT_NAME = "failbench.rollouts"
 MANIFEST_NAME = "failbench_store.json"
 EPISODE_DIR = "episodes"
+QUARANTINE_DIR = "quarantine"
 #: The longest file name (bytes) the common file systems (ext4, APFS, NTFS) allow.
 MAX_FILE_NAME_BYTES = 255
 _SCALAR_COLUMNS: dict[str, pa.DataType] = {
@@ -63,6 +72,14 @@ _SCALAR_COLUMNS: dict[str, pa.DataType] = {
     "seed": pa.int64(), "success": pa.bool_(), "exec_horizon": pa.int32(),
     "failure_mode": pa.string(), "failure_onset": pa.int32(),
 }
+
+
+@dataclass(frozen=True)
+class DamagedEpisode:
+    """An episode file that cannot be read back whole, and why."""
+
+    path: Path
+    problem: str
 
 
 class RolloutStore:
@@ -180,10 +197,46 @@ class RolloutStore:
             stat = path.stat()
             cached = self._info_cache.get(path)
             if cached is None or cached[:2] != (stat.st_mtime_ns, stat.st_size):
-                cached = (stat.st_mtime_ns, stat.st_size, _read_info(path))
+                try:
+                    cached = (stat.st_mtime_ns, stat.st_size, _read_info(path))
+                except StoreError as error:
+                    raise StoreError(f"{error}; {self._repair_hint()}") from None
                 self._info_cache[path] = cached
             infos.append(cached[2])
         return infos
+
+    def _repair_hint(self) -> str:
+        return (f"`failbench store check {self.path} --repair` moves every damaged episode file into "
+                f"{self.path / QUARANTINE_DIR}, after which the store reads and appends again")
+
+    # -- repair -------------------------------------------------------------------------------
+    def check(self) -> list[DamagedEpisode]:
+        """Every episode file that cannot be read back whole (footer, header and arrays), with its problem.
+
+        Reads every file in full, so it takes as long as reading the store once.
+        """
+        damaged = []
+        for path in self._episode_files():
+            try:
+                _read_rollout(path)
+            except (StoreError, RolloutValidationError) as error:
+                damaged.append(DamagedEpisode(path, str(error)))
+        return damaged
+
+    def quarantine(self, damaged: Iterable[DamagedEpisode]) -> list[Path]:
+        """Move damaged episode files into ``quarantine/`` (kept, never deleted) and return where each went."""
+        folder = self.path / QUARANTINE_DIR
+        folder.mkdir(exist_ok=True)
+        moved = []
+        for episode in damaged:
+            target = folder / episode.path.name
+            if target.exists():  # an earlier repair moved a file of that name: keep both
+                target = folder / f"{episode.path.stem}.{uuid.uuid4().hex[:8]}{episode.path.suffix}"
+            os.replace(episode.path, target)
+            self._info_cache.pop(episode.path, None)
+            moved.append(target)
+        _fsync_dir(self._episode_dir)
+        return moved
 
     def read(self, **filters: Any) -> RolloutSet:
         """A lazily loading :class:`RolloutSet` of the episodes matching ``filters``.
@@ -200,7 +253,10 @@ class RolloutStore:
         path = self.episode_path(episode_id)
         if not path.exists():
             raise StoreError(f"{self.path}: no episode {episode_id!r}")
-        return _read_rollout(path)
+        try:
+            return _read_rollout(path)
+        except StoreError as error:
+            raise StoreError(f"{error}; {self._repair_hint()}") from None
 
 
 def _check_version(version: Any, source: Path) -> None:

@@ -13,7 +13,6 @@ _EXPORTS = {
     "ModeDiagnoser": "diagnosis", "Diagnosis": "diagnosis", "MODES": "diagnosis",
     "SignalFusionDetector": "pipeline", "SignalMonitor": "pipeline", "StepResult": "pipeline",
     "InfoSignals": "signals",
-    "subset_search": "logreg", "feature_results_table": "logreg", "fit_step_logreg": "logreg",
     "save_detector": "persistence", "load_detector": "persistence",
 }
 __all__ = sorted(_EXPORTS)

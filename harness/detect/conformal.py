@@ -48,13 +48,13 @@ from typing import Self
 
 import numpy as np
 
-from harness.errors import NotFittedError
+from harness.errors import FailbenchError, NotFittedError
 
 METHODS = ("pointwise", "band")
 TIE_TOLERANCE = 1e-9
 
 
-class CalibrationSizeError(ValueError):
+class CalibrationSizeError(FailbenchError, ValueError):
     """Too few calibration successes for the finite-sample quantile at this α (the message states the minimum)."""
 
 

@@ -50,7 +50,7 @@ class Published:
 
 
 def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, name: str | None = None,
-            notes: str | os.PathLike[str] | None = None, correlation: bool = True,
+            notes: str | os.PathLike[str] | None = None, store_figures: bool = True,
             today: dt.date | None = None) -> Published:
     """Write the leaderboard of ``run_dir`` into ``out``, replacing what an earlier publish wrote there.
 
@@ -61,15 +61,15 @@ def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, nam
     out = Path(out)
     notes_text = Path(notes).read_text() if notes is not None else ""
     with atomic_directory(out) as staging:
-        views = _write_board(run_dir, staging, name or out.name, notes_text, correlation, today)
+        views = _write_board(run_dir, staging, name or out.name, notes_text, store_figures, today)
         _keep_unpublished_entries(out, staging)
         pages = [out / page.relative_to(staging) for page in site.write_site(staging, views)]
     return Published(out, pages, views)
 
 
-def _write_board(run_dir: str | os.PathLike[str], out: Path, name: str, notes_text: str, correlation: bool,
+def _write_board(run_dir: str | os.PathLike[str], out: Path, name: str, notes_text: str, store_figures: bool,
                  today: dt.date | None) -> Views:
-    report = write_report(run_dir, out / "report", correlation=correlation)
+    report = write_report(run_dir, out / "report", store_figures=store_figures)
     header = {"name": name, "version": harness.__version__,
               "config_hash": report.manifest.get("hash", ""), "date": (today or dt.date.today()).isoformat(),
               "matrix": report.manifest["matrix"].get("name", ""), "stores": report.manifest.get("stores", {}),

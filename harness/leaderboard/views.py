@@ -126,10 +126,9 @@ class Views:
                                         "delay = first-alarm step − injected onset (steps; negative: before the "
                                         "onset); accuracy over freeze / drift / phantom_grasp injections."))
             latency = self.report.tables["latency"]
-            if detector is not None:  # the latency table is per detector id: keep this label's id only
+            if detector is not None:
                 plugins = self.report.tables["plugins"]
-                latency = latency[latency["detector_id"].isin(plugins.loc[plugins["detector"] == detector,
-                                                                           "detector_id"])]
+                latency = latency[latency["detector"] == detector]
                 sections.insert(0, Section("Plugin", plugins[plugins["detector"] == detector],
                                            "The package that registered this detector, its version, the hash of "
                                            "the code its cells were keyed by, its summary and the parameters the "
@@ -142,32 +141,14 @@ class Views:
             sections.append(Section("First scored step", start, "Steps before it are NaN (no opinion yet, e.g. "
                                     "before the first full window): they never alarm and are not pooled."))
         if detector is None and protocol is None:
-            sections += self.ablations()
+            sections += self.plugin_sections()
         return sections
 
-    def ablations(self) -> list[Section]:
-        """The Tri-Info studies the matrix ran: metric sets, GRU against LogReg per metric, W and k sweeps."""
-        tables = self.report.tables
-        studies = [
-            ("Tri-Info metric sets (AUC, ID and OOD protocols)", tables["ablation"], ["group", "metrics"],
-             "setting", "At the default W and k, on the protocols where more than one metric set ran. triplet: H(A), "
-                        "I(A;A'), I(S,S';A); all eight: the whole family; single: one metric."),
-            ("One metric: GRU against logistic regression (AUC)", tables["logreg_vs_gru"],
-             ["metric", "model", "measure"], "setting",
-             "The same single metric fed to the per-signal GRU or to a memoryless logistic regression, on both "
-             "AUCs: max-pooled (the leaderboard's) and per-step over all scored rollout-steps (the paper's)."),
-            ("Sensitivity to the window W (AUC)", tables["sensitivity_window"], ["protocol_label", "metrics"],
-             "window", "k held at its most common (default) value; one row per protocol and metric set."),
-            ("Sensitivity to k, the neighbour count (AUC)", tables["sensitivity_k"], ["protocol_label", "metrics"],
-             "k", "W held at its most common (default) value; one row per protocol and metric set."),
-        ]
-        sections = []
-        for title, table, index, columns, note in studies:
-            if not table.empty:
-                wide = mean_std_pivot(table, index, columns, "auc")
-                wide.columns.name = None
-                sections.append(Section(title, wide.reset_index(), note))
-        return sections
+    def plugin_sections(self) -> list[Section]:
+        """The tables the plugins' report sections contributed (Tri-Info's studies, say), each under its title,
+        in the layout the section gives for a board."""
+        return [Section(table.title, table.shown(), table.note)
+                for contributed in self.report.sections.values() for table in contributed if not table.table.empty]
 
     # -- figures --------------------------------------------------------------------------------------
     def figures(self, detector: str | None = None, protocol: str | None = None) -> list[str]:

@@ -1,6 +1,7 @@
 """Protocols and the protocol matrix: splits, TOML matrices, cells and the resumable runner.
 
-* :class:`Protocol` (``in-domain``, ``cross-model``, ``sim-to-real``, ``cross-task``) splits stored rollouts.
+* :class:`Protocol` (``in-domain``, ``cross-model``, ``sim-to-real``, ``cross-task``, ``cross-embodiment``;
+  :data:`~harness.protocols.splits.KINDS`) splits stored rollouts.
 * :func:`load_matrix` validates a matrix TOML file; :func:`expand` lists its cells.
 * :func:`run_matrix` runs the unfinished cells into a run directory (``local`` or ``ray`` executor);
   :func:`load_results` reads them back.

@@ -1,18 +1,19 @@
-"""Running one cell: split, fit, score, calibrate, evaluate; the same steps for every detector.
+"""Running one cell as a pipeline of named stages, the same for every detector: split, fit, score (once),
+calibrate (once per rule), evaluate, diagnose, time (:data:`STAGES`).
 
 A cell's outcome is ``ok`` (metrics computed), ``n/a`` (the detector does not
 apply: a missing field, too few samples, other embedding dimensions; the
 reason is kept) or ``error`` (anything else; the traceback is kept and the
-cell is retried on the next run). Scores are cut to each task's shortest
+cell is retried on the next run); both name the ``stage`` that raised. Scores are cut to each task's shortest
 length before evaluation, so that episode length cannot leak the label.
 
 ``signal_cache`` counts the cell's lookups in the windowed-signal cache
 (:func:`harness.info.signals.default_cache`): a rerun on the same episodes
 with the same projection, window, k and metrics computes no signal again.
 
-Out-of-distribution protocols get the OOD detector settings for parameters
-the matrix leaves unset: ``hidden_size=32`` and ``unseen_source="fit"``
-(projections of an unseen source refitted on its own rollouts, label-free).
+Out-of-distribution protocols give the detector the parameters its plugin
+declares for them (``PluginSpec.ood_params``) where the matrix leaves them
+unset.
 
 **Alarms.** The headline rule is the band variant of functional CP
 (``metrics``), which bounds the chance that a success alarms anywhere by α;
@@ -32,25 +33,25 @@ from __future__ import annotations
 import platform
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from harness.contracts import NativelyCalibrated, capabilities_of, step_records
+from harness.contracts import Capabilities, NativelyCalibrated, capabilities_of, step_records
 from harness.data import NotApplicableError, Rollout, RolloutSet
 from harness.detect.conformal import METHODS, CalibrationSizeError, FunctionalCP, minimum_size, progress_of
 from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, first_scored_step, task_min_lengths
 from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
 from harness.info.signals import default_cache
 from harness.protocols.matrix import Cell
+from harness.rundir import RESULT_SCHEMA_VERSION, Status
 
-OOD_SETTINGS = {"hidden_size": 32, "unseen_source": "fit"}
 #: The headline alarm rule, and the result key of each rule's per-α metrics.
 HEADLINE_METHOD = "band"
 METRICS_KEY = {"band": "metrics", "pointwise": "metrics_pointwise"}
-FINISHED = ("ok", "n/a")
+FINISHED = (Status.OK, Status.NOT_APPLICABLE)
 
 
 @dataclass
@@ -71,13 +72,11 @@ class CellOutcome:
 
 
 def detector_params(cell: Cell) -> dict[str, Any]:
-    """The cell's detector parameters, with the OOD settings filled in where the detector takes them."""
-    from harness import make_detector
-
+    """The cell's detector parameters; under an out-of-distribution protocol, the plugin's declared
+    ``ood_params`` fill those the matrix leaves unset."""
     params = dict(cell.params)
     if cell.protocol.protocol().ood:
-        accepted = make_detector(cell.detector_id).get_params()
-        params = {**{k: v for k, v in OOD_SETTINGS.items() if k in accepted}, **params}
+        params = {**_spec(cell).ood_params, **params}
     return params
 
 
@@ -99,86 +98,153 @@ def versions() -> dict[str, str]:
 def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, Any] | None = None) -> CellOutcome:
     """Run ``cell`` on the stored ``rollouts`` (the protocol's store); never raises for a detector's failure.
 
-    ``provenance`` (the plugin's distribution, version and code hash, and failbench's core code hash, as the
-    cell's key holds them) is recorded in the result.
+    The cell passes through :data:`STAGES` in order; an ``n/a`` or ``error`` result names the ``stage`` that
+    raised. ``provenance`` (the plugin's distribution, version and code hash, and failbench's core code hash,
+    as the cell's key holds them) is recorded in the result.
     """
-    from harness import make_detector
-
     protocol = cell.protocol.protocol()
-    params = detector_params(cell)
     spec = _spec(cell)
+    params = detector_params(cell)
     result: dict[str, Any] = {
-        "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
+        "schema_version": RESULT_SCHEMA_VERSION, "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
         "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
         "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": spec.floor,
-        "summary": spec.summary,
+        "floor_match": list(spec.floor_match), "summary": spec.summary,
         "provenance": provenance or {},
     }
+    run = CellRun(cell, rollouts, params, result)
     cache = default_cache()
     lookups = (cache.hits, cache.misses)
+    stage = STAGES[0][0]
     try:
-        split = protocol.split(rollouts, cell.seed,
-                               min_calibration_successes=minimum_size(min(cell.alphas), HEADLINE_METHOD))
-        outcomes = set(split.test.labels().tolist())
-        if len(outcomes) < 2:
-            raise NotApplicableError(f"n/a: the test set holds only {'failures' if outcomes == {1} else 'successes'}"
-                                     f" ({len(split.test)} episodes); AUC and balanced accuracy are undefined")
-        result["sizes"] = {name: len(part) for name, part in
+        for stage, step in STAGES:
+            step(run)
+    except NotApplicableError as error:
+        result.update(status=Status.NOT_APPLICABLE, reason=str(error), stage=stage)
+        return CellOutcome(result)
+    except Exception as error:  # recorded, retried on the next run
+        result.update(status=Status.ERROR, reason=f"{type(error).__name__}: {error}", stage=stage,
+                      traceback=traceback.format_exc())
+        return CellOutcome(result)
+    result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
+    result["status"] = Status.OK
+    return CellOutcome(result, run.columns)
+
+
+@dataclass
+class CellRun:
+    """What a cell's stages hand on: each stage reads what the earlier ones set, and adds to ``result`` (the
+    cell's result.json) and ``columns`` (its scores.parquet)."""
+
+    cell: Cell
+    rollouts: RolloutSet
+    params: dict[str, Any]
+    result: dict[str, Any]
+    columns: dict[str, list[Any]] = field(default_factory=dict)
+    split: Any = None
+    detector: Any = None
+    capabilities: Capabilities = field(default_factory=Capabilities)
+    calibration: RolloutSet | None = None
+    test_scores: list[np.ndarray] = field(default_factory=list)
+    cut_calibration: list[np.ndarray] = field(default_factory=list)
+    cut_test: list[np.ndarray] = field(default_factory=list)
+    shortest: dict[str, int] = field(default_factory=dict)
+    thresholds: dict[str, dict[float, FunctionalCP]] = field(default_factory=dict)
+
+
+def split_stage(run: CellRun) -> None:
+    """The protocol's train / calibration / test split at the cell's seed; a one-outcome test set is n/a."""
+    cell = run.cell
+    split = cell.protocol.protocol().split(run.rollouts, cell.seed,
+                                           min_calibration_successes=minimum_size(min(cell.alphas), HEADLINE_METHOD))
+    outcomes = set(split.test.labels().tolist())
+    if len(outcomes) < 2:
+        raise NotApplicableError(f"n/a: the test set holds only {'failures' if outcomes == {1} else 'successes'}"
+                                 f" ({len(split.test)} episodes); AUC and balanced accuracy are undefined")
+    run.result["sizes"] = {name: len(part) for name, part in
                            (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
-        result["sizes"] |= {"calibration_successes": len(split.calibration.successes()),
+    run.result["sizes"] |= {"calibration_successes": len(split.calibration.successes()),
                             "test_successes": len(split.test.successes()),
                             "moved_to_calibration": split.moved_to_calibration}
-        started = time.perf_counter()
-        detector = make_detector(cell.detector_id, **params)
-        capabilities = capabilities_of(detector)
-        result["resolved_params"] = detector.get_params()
-        check_training_outcomes(split.train, capabilities.fit_outcomes, cell.detector_label)
-        detector.fit(split.train, seed=cell.seed)
-        fitted = time.perf_counter()
-        calibration = split.calibration.successes()
-        calibration_scores, test_scores = detector.score(calibration), detector.score(split.test)
-        scored = time.perf_counter()
-        result["timings"] = {"fit_s": fitted - started, "score_s": scored - fitted,
-                             "score_per_step_us": (scored - fitted) * 1e6 / max(
-                                 1, int(calibration.lengths().sum() + split.test.lengths().sum())),
-                             "monitor_step_us": _monitor_step_us(detector, calibration.load()[0])}
-        everything = RolloutSet.concat(split.train, split.calibration, split.test)
-        shortest = task_min_lengths(everything.lengths(), [info.task for info in everything.infos])
-        cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(calibration), shortest)
-        cut_test = truncate_to_task_min_length(test_scores, _tasks(split.test), shortest)
-        labels = split.test.labels()
-        result["first_scored_step"] = first_scored_step(cut_test)
-        result["fit_notes"] = detector.fit_notes()
-        by_method = {}
-        for method in METHODS:
-            by_method[method], na = calibrate_alphas(cut_calibration, cell.alphas, method)
-            result["alphas_na" if method == HEADLINE_METHOD else f"alphas_na_{method}"] = na
-            result[METRICS_KEY[method]] = {str(alpha): evaluate(cut_test, labels, cp, seed=cell.seed).as_dict()
-                                           for alpha, cp in by_method[method].items()}
-        thresholds = by_method[HEADLINE_METHOD]
-        if capabilities.native_calibration:
-            result["native"], result["native_alphas_na"] = _native_metrics(detector, split.calibration, split.test,
-                                                                           cell.alphas, shortest)
-        result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
-        result["status"] = "ok"
-        result["thresholds"] = {str(alpha): cp.to_state() for alpha, cp in thresholds.items()}
-        first_alpha = next(iter(thresholds))
-        first = thresholds[first_alpha]
-        columns = {"episode_id": split.test.episode_ids, "label": labels.tolist(), "scores": test_scores,
-                   "length": split.test.lengths().tolist(), "scored_length": [len(curve) for curve in cut_test],
-                   "failure_mode": [info.failure_mode for info in split.test.infos],
-                   "failure_onset": [info.failure_onset for info in split.test.infos],
-                   "alarm_step": [first.alarm_step(curve) for curve in cut_test],
-                   "diagnosed_mode": _diagnoses(detector, split.calibration, split.test, first_alpha),
-                   "signals": _signals(detector, split.test)}
-        if capabilities.signals:
-            result["signal_names"] = list(detector.signal_names)
-        return CellOutcome(result, columns)
-    except NotApplicableError as error:
-        result.update(status="n/a", reason=str(error))
-    except Exception as error:  # recorded, retried on the next run
-        result.update(status="error", reason=f"{type(error).__name__}: {error}", traceback=traceback.format_exc())
-    return CellOutcome(result)
+    run.split, run.calibration = split, split.calibration.successes()
+
+
+def fit_stage(run: CellRun) -> None:
+    """Build the detector with the cell's parameters and fit it on the training set (timed), after checking
+    that the set holds the outcomes its fit declares it needs."""
+    from harness import make_detector
+
+    started = time.perf_counter()
+    run.detector = make_detector(run.cell.detector_id, **run.params)
+    run.capabilities = capabilities_of(run.detector)
+    run.result["resolved_params"] = run.detector.get_params()
+    check_training_outcomes(run.split.train, run.capabilities.fit_outcomes, run.cell.detector_label)
+    run.detector.fit(run.split.train, seed=run.cell.seed)
+    run.result["timings"] = {"fit_s": time.perf_counter() - started}
+    run.result["fit_notes"] = run.detector.fit_notes()
+
+
+def score_stage(run: CellRun) -> None:
+    """Score the calibration successes and the test set once (timed), and cut both to each task's shortest
+    episode so that length cannot leak the label."""
+    started = time.perf_counter()
+    calibration_scores, run.test_scores = run.detector.score(run.calibration), run.detector.score(run.split.test)
+    seconds = time.perf_counter() - started
+    steps = int(run.calibration.lengths().sum() + run.split.test.lengths().sum())
+    run.result["timings"] |= {"score_s": seconds, "score_per_step_us": seconds * 1e6 / max(1, steps)}
+    everything = RolloutSet.concat(run.split.train, run.split.calibration, run.split.test)
+    run.shortest = task_min_lengths(everything.lengths(), _tasks(everything))
+    run.cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(run.calibration), run.shortest)
+    run.cut_test = truncate_to_task_min_length(run.test_scores, _tasks(run.split.test), run.shortest)
+    run.result["first_scored_step"] = first_scored_step(run.cut_test)
+
+
+def calibrate_stage(run: CellRun) -> None:
+    """A functional-CP threshold per α and rule (band, the headline, and pointwise) on the calibration scores."""
+    for method in METHODS:
+        run.thresholds[method], na = calibrate_alphas(run.cut_calibration, run.cell.alphas, method)
+        run.result["alphas_na" if method == HEADLINE_METHOD else f"alphas_na_{method}"] = na
+    run.result["thresholds"] = {str(alpha): cp.to_state() for alpha, cp in run.thresholds[HEADLINE_METHOD].items()}
+
+
+def evaluate_stage(run: CellRun) -> None:
+    """Metrics per rule and α on the test set (and under the detector's native rule, where it declares one),
+    and the per-rollout columns with each first alarm at the first calibrated α."""
+    test, labels = run.split.test, run.split.test.labels()
+    for method, thresholds in run.thresholds.items():
+        run.result[METRICS_KEY[method]] = {str(alpha): evaluate(run.cut_test, labels, cp, seed=run.cell.seed).as_dict()
+                                           for alpha, cp in thresholds.items()}
+    if run.capabilities.native_calibration:
+        run.result["native"], run.result["native_alphas_na"] = _native_metrics(
+            run.detector, run.split.calibration, test, run.cell.alphas, run.shortest)
+    first = next(iter(run.thresholds[HEADLINE_METHOD].values()))
+    run.columns = {"episode_id": test.episode_ids, "label": labels.tolist(), "scores": run.test_scores,
+                   "length": test.lengths().tolist(), "scored_length": [len(curve) for curve in run.cut_test],
+                   "failure_mode": [info.failure_mode for info in test.infos],
+                   "failure_onset": [info.failure_onset for info in test.infos],
+                   "alarm_step": [first.alarm_step(curve) for curve in run.cut_test]}
+
+
+def diagnose_stage(run: CellRun) -> None:
+    """Each test rollout's diagnosed mode and normalised signals, for detectors that declare them."""
+    test = run.split.test
+    first_alpha = next(iter(run.thresholds[HEADLINE_METHOD]))
+    run.columns["diagnosed_mode"] = _diagnoses(run.detector, run.split.calibration, test, first_alpha)
+    run.columns["signals"] = _signals(run.detector, test)
+    if run.capabilities.signals:
+        run.result["signal_names"] = list(run.detector.signal_names)
+
+
+def time_stage(run: CellRun) -> None:
+    """The median cost of one online monitor update, for detectors that declare a streaming monitor."""
+    run.result["timings"]["monitor_step_us"] = _monitor_step_us(run.detector, run.calibration.load()[0])
+
+
+#: A cell's stages, in order: each a function of the :class:`CellRun`, testable alone.
+STAGES: tuple[tuple[str, Callable[[CellRun], None]], ...] = (
+    ("split", split_stage), ("fit", fit_stage), ("score", score_stage), ("calibrate", calibrate_stage),
+    ("evaluate", evaluate_stage), ("diagnose", diagnose_stage), ("time", time_stage),
+)
 
 
 def calibrate_alphas(calibration_scores: list[np.ndarray], alphas: Sequence[float], method: str = HEADLINE_METHOD

@@ -10,7 +10,7 @@ main = "stores/bench"                 # relative to this file
 
 [[protocols]]
 name = "id-act"
-kind = "in-domain"                    # in-domain | cross-model | sim-to-real | cross-task
+kind = "in-domain"                    # one of harness.protocols.splits.KINDS, e.g. cross-model
 store = "main"
 source = { policy = "lerobot-act" }
 
@@ -22,9 +22,9 @@ source = { policy = "lerobot-act" }
 target = { policy = "lerobot-diffusion" }
 
 [[detectors]]
-id = "tri-info"
-params = { projection = "pca" }
-sweep = { window = [20, 30], k = [3, 5] }   # one cell per combination
+id = "var"
+params = { hidden_size = 64 }
+sweep = { window = [20, 30] }               # one cell per value (per combination of several)
 protocols = ["id-act"]                      # optional: only under these protocols
 ```
 
@@ -56,6 +56,7 @@ from pydantic import (
     model_validator,
 )
 
+from harness.errors import FailbenchError
 from harness.protocols.splits import KINDS, Protocol
 
 
@@ -217,7 +218,7 @@ class Matrix(_Strict):
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-class MatrixError(ValueError):
+class MatrixError(FailbenchError, ValueError):
     """A matrix file that cannot be read or does not validate; the message names the file and the place."""
 
 

@@ -13,8 +13,9 @@
   "n/a" with the reason; the others are scored as usual.
 
 All but ``in-domain`` are out-of-distribution (``ood``): the runner gives their
-detectors the OOD settings (GRU hidden 32; projections fitted on the target
-policy's own rollouts). Calibration sets keep their failures; the harness
+detectors the parameters their plugins declare for such protocols
+(``PluginSpec.ood_params``; the built-ins: networks at hidden size 32, and
+Tri-Info's projections fitted on the target policy's own rollouts). Calibration sets keep their failures; the harness
 calibrates on their successes.
 
 A conformal threshold at small α needs a minimum number of calibration

@@ -1,11 +1,12 @@
 """``failbench report RUN_DIR``: the tables of a protocol-matrix run as CSV and its figures as PNG.
 
-:func:`build_tables` computes every table from the run directory;
-:func:`write_report` writes them (and the figures drawn from them) to
-``RUN_DIR/report`` with an ``index.json`` listing what was written. Tables
-whose cells the matrix did not include (no sweep over k, no single-metric
-LogReg cells) are written empty rather than left out, so a script reading
-the report finds every file.
+:func:`build_tables` computes every table from the run directory: the core
+tables every detector gets (:mod:`harness.report.tables`), then the tables of
+each plugin's report section whose detectors ran
+(:mod:`harness.report.sections`; Tri-Info's ablations and sweeps are one).
+:func:`write_report` writes them, and the figures drawn from them, to
+``RUN_DIR/report`` with an ``index.json`` listing what was written; a table
+with no rows is named under ``files["empty"]`` instead of written.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import re
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +21,7 @@ from typing import Any
 import pandas as pd
 
 from harness.atomic import atomic_write_text
+from harness.errors import FailbenchError
 from harness.report import figures, tables
 from harness.report.frame import (
     RunDirectoryError,
@@ -30,27 +31,39 @@ from harness.report.frame import (
     rollouts_frame,
     status_frame,
 )
+from harness.report.sections import Progress, ReportSection, ReportTable, RunTables, no_progress
 
-__all__ = ["Report", "RunDirectoryError", "build_tables", "write_report"]
-
-Progress = Callable[[Iterable[Any], str], Iterable[Any]]
+__all__ = ["Report", "ReportSectionError", "RunDirectoryError", "build_tables", "write_report"]
 
 
-def _quiet(items: Iterable[Any], description: str) -> Iterable[Any]:
-    return items
+class ReportSectionError(FailbenchError, ValueError):
+    """A plugin's report section that cannot be built, or whose table names clash; the message names it."""
 
 
 @dataclass
 class Report:
-    """The tables of a run, and the files written for them."""
+    """The tables of a run, and the files written for them.
+
+    ``tables`` holds the core tables and every section's by name; ``sections`` maps each plugin section
+    that applied (its registry id) to its tables, in order, for the leaderboard's pages.
+    """
 
     tables: dict[str, pd.DataFrame]
     manifest: dict[str, Any]
     files: dict[str, list[str]] = field(default_factory=lambda: {"csv": [], "png": [], "empty": []})
+    sections: dict[str, list[ReportTable]] = field(default_factory=dict)
 
 
-def build_tables(run_dir: str | os.PathLike[str]) -> Report:
-    """Every report table of ``run_dir`` (see :mod:`harness.report.tables`)."""
+def build_tables(run_dir: str | os.PathLike[str], *, read_stores: bool = True, seed: int = 0,
+                 progress: Progress = no_progress) -> Report:
+    """Every report table of ``run_dir``: the core tables, then those of the plugin sections that apply."""
+    return _build(run_dir, read_stores=read_stores, seed=seed, progress=progress)[0]
+
+
+def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, progress: Progress
+           ) -> tuple[Report, RunTables, list[ReportSection]]:
+    """The report's tables, the frames the sections read, and the sections that applied (in
+    ``report.sections`` order)."""
     manifest, results = read_run(run_dir)
     cells = cells_frame(results)
     rollouts = rollouts_frame(run_dir, results)
@@ -60,20 +73,49 @@ def build_tables(run_dir: str | os.PathLike[str]) -> Report:
         "auc": tables.auc_table(cells),
         "alpha": tables.alpha_table(cells),
         "ba_curves": tables.ba_curve_table(cells),
-        "sensitivity_window": tables.sensitivity_table(cells, "window"),
-        "sensitivity_k": tables.sensitivity_table(cells, "k"),
-        "logreg_vs_gru": tables.logreg_vs_gru_table(cells),
         "calibration": tables.calibration_table(cells),
         "calibration_pointwise": tables.calibration_table(cells, "fcp-pointwise"),
         "floor": tables.floor_table(cells, rollouts),
         "scoring_start": tables.scoring_start_table(cells),
-        "ablation": tables.ablation_table(cells),
         "latency": tables.latency_table(cells),
         "attribution_accuracy": tables.attribution_accuracy(rollouts),
         "attribution_confusion": tables.attribution_confusion(rollouts),
         "lead_time": tables.lead_time_table(rollouts),
     }
-    return Report(built, manifest)
+    report = Report(built, manifest)
+    run = RunTables(Path(run_dir), manifest, cells, rollouts, _store_paths(manifest), read_stores, seed, progress)
+    applied = []
+    for section_id, section in _sections():
+        if not section.applies(run):
+            continue
+        try:
+            contributed = section.tables(run)
+        except Exception as error:
+            raise ReportSectionError(f"report section {section_id!r} ({type(section).__name__}) failed on {run_dir}: "
+                                     f"{type(error).__name__}: {error}") from error
+        for table in contributed:
+            if table.name in report.tables:
+                raise ReportSectionError(f"report section {section_id!r}: table name {table.name!r} is already "
+                                         f"taken; name the section's tables uniquely")
+            report.tables[table.name] = table.table
+        report.sections[section_id] = contributed
+        applied.append(section)
+    return report, run, applied
+
+
+def _sections() -> list[tuple[str, ReportSection]]:
+    """Every registered report section, built (see :mod:`harness.report.sections`)."""
+    from harness.registry import default_registry
+
+    registry = default_registry()
+    out = []
+    for section_id in registry.ids("report_sections"):
+        section = registry.make("report_sections", section_id)
+        if not isinstance(section, ReportSection):
+            raise ReportSectionError(f"report section {section_id!r}: its target must build a "
+                                     f"harness.report.sections.ReportSection, got {type(section).__name__}")
+        out.append((section_id, section))
+    return out
 
 
 def slug(text: str) -> str:
@@ -82,19 +124,17 @@ def slug(text: str) -> str:
 
 
 def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None, *,
-                 correlation: bool = True, seed: int = 0, progress: Progress = _quiet) -> Report:
+                 store_figures: bool = True, seed: int = 0, progress: Progress = no_progress) -> Report:
     """Write every table with rows as CSV and the figures as PNG into ``out`` (default ``RUN_DIR/report``).
 
     A table with no rows (the sensitivity tables of a matrix that sweeps nothing, say) is not written; its name
-    is listed under ``files["empty"]`` and in ``index.json``.
-
-    ``correlation`` adds, per store, the heatmap of the eight metrics' pooled correlation and the triplet's
-    traces for successes against failures (PCA projection per policy), which reads the stores' episodes.
+    is listed under ``files["empty"]`` and in ``index.json``. ``store_figures`` lets report sections draw
+    figures that read the stores' episodes (slow; Tri-Info's metric correlation per store is one).
     """
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else run_dir / "report"
     out.mkdir(parents=True, exist_ok=True)
-    report = build_tables(run_dir)
+    report, run, applied = _build(run_dir, read_stores=store_figures, seed=seed, progress=progress)
     for name, table in report.tables.items():
         if table.empty:  # e.g. the sensitivity tables of a matrix that sweeps no window
             report.files["empty"].append(name)
@@ -105,20 +145,13 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
     curves = report.tables["ba_curves"]
     for protocol in progress(sorted(curves["protocol_label"].unique()), "BA curves"):
         report.files["png"].append(figures.plot_ba_curves(curves, protocol, out / f"ba_{slug(protocol)}.png").name)
-    for parameter in ("window", "k"):
-        table = report.tables[f"sensitivity_{parameter}"]
-        if not table.empty:
-            report.files["png"].append(figures.plot_sensitivity(table, parameter, out / f"sensitivity_{parameter}.png"
-                                                                ).name)
     confusion = report.tables["attribution_confusion"]
     for detector in sorted(confusion["detector"].unique()):
         report.files["png"].append(figures.plot_confusion(confusion, detector,
                                                           out / f"confusion_{slug(detector)}.png").name)
-    if correlation:
-        for name, path in progress(sorted(_store_paths(report.manifest).items()), "metric correlations"):
-            csv, *figures_written = _store_signals(path, out, name, seed)
-            report.files["csv"].append(csv)
-            report.files["png"].extend(figures_written)
+    for section, contributed in zip(applied, report.sections.values()):
+        for path in section.figures(run, contributed, out):
+            report.files["png" if path.suffix == ".png" else "csv"].append(path.name)
     atomic_write_text(out / "index.json", json.dumps({"run": str(run_dir), "hash": report.manifest.get("hash"),
                                                 "files": report.files}, indent=1))
     return report
@@ -128,23 +161,6 @@ def _store_paths(manifest: dict[str, Any]) -> dict[str, Path]:
     matrix = manifest["matrix"]
     root = Path(matrix.get("root", "."))
     return {name: (Path(p) if Path(p).is_absolute() else root / p) for name, p in matrix["stores"].items()}
-
-
-def _store_signals(store_path: Path, out: Path, name: str, seed: int) -> tuple[str, str, str]:
-    """The eight metrics' correlation (CSV and heatmap) and the triplet's traces by outcome, for one store."""
-    from harness.data import RolloutStore
-    from harness.info import METRICS, TRIPLET, metric_correlation, per_policy_normalised_metrics
-    from harness.plots import plot_metric_correlation, plot_signal_traces
-
-    signals, labels = per_policy_normalised_metrics(RolloutStore(store_path).read(), projection="pca", seed=seed)
-    matrix = metric_correlation(signals)
-    csv = out / f"correlation_{slug(name)}.csv"
-    _write_csv(pd.DataFrame(matrix, index=list(METRICS), columns=list(METRICS)), csv, index=True)
-    heatmap = plot_metric_correlation(matrix, METRICS, out / f"correlation_{slug(name)}.png",
-                                      title=f"Pooled correlation of the eight metrics: store {name!r}")
-    triplet = [METRICS.index(metric) for metric in TRIPLET]
-    traces = plot_signal_traces([s[:, triplet] for s in signals], labels, TRIPLET, out / f"traces_{slug(name)}.png")
-    return csv.name, heatmap.name, traces.name
 
 
 def _write_csv(table: pd.DataFrame, path: Path, index: bool = False) -> None:

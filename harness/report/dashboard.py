@@ -21,12 +21,13 @@ import pandas as pd
 
 from harness.atomic import atomic_write_text
 from harness.detect.conformal import FunctionalCP, progress_of
+from harness.errors import FailbenchError
 from harness.plots import pyplot, save_figure
 from harness.report.frame import read_run
 from harness.rundir import scores_path
 
 
-class DashboardError(ValueError):
+class DashboardError(FailbenchError, ValueError):
     """The requested episode, detector or α is not in the run; the message lists what is."""
 
 

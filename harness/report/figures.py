@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness.info.metrics import TRIPLET
 from harness.plots import pyplot, save_figure
 
 
@@ -41,21 +40,6 @@ def ba_limits(curves: pd.DataFrame) -> tuple[float, float]:
     high = (curves["ba_mean"] + curves["ba_std"].fillna(0.0)).max()
     return (max(0.0, min(0.3, float(low) - 0.02)) if pd.notna(low) else 0.3,
             max(1.02, float(high) + 0.02) if pd.notna(high) else 1.02)
-
-
-def plot_sensitivity(table: pd.DataFrame, parameter: str, path: str | os.PathLike[str]) -> Path:
-    """AUC against a swept parameter, one line per (detector, metric set, protocol); the triplet goes unnamed."""
-    plt = pyplot()
-    figure, axis = plt.subplots(figsize=(5, 3.4))
-    for (detector, metrics, protocol), line in table.groupby(["detector_id", "metrics", "protocol_label"]):
-        named = f" [{metrics}]" if metrics and metrics != ",".join(TRIPLET) else ""
-        axis.errorbar(line[parameter], line["auc_mean"], yerr=line["auc_std"].fillna(0), marker="o", capsize=3,
-                      label=f"{detector}{named} / {protocol}")
-    axis.set_xlabel({"window": "window W (steps)", "k": "k (neighbours)"}.get(parameter, parameter))
-    axis.set_ylabel("AUC")
-    axis.legend(fontsize=7)
-    figure.tight_layout()
-    return save_figure(figure, path)
 
 
 def plot_confusion(confusion: pd.DataFrame, detector: str, path: str | os.PathLike[str]) -> Path:

@@ -18,7 +18,7 @@ from harness.rundir import RunDirectoryError, read_manifest, read_results, score
 #: The columns every row of :func:`cells_frame` has (besides ``ba@<progress>``).
 CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
                 "alpha", "auc", "auc_per_step", "tpr", "tnr", "balanced_accuracy", "detection_time",
-                "test_successes", "quiet_successes", "window", "k", "metrics", "first_scored_step", "floor",
+                "test_successes", "quiet_successes", "params", "first_scored_step", "floor", "floor_match",
                 "score_per_step_us", "monitor_step_us", "fit_s")
 #: The alarm rules a cell reports, with the result key holding each one's per-α metrics. ``fcp`` is the
 #: headline rule (the band variant of functional CP), ``fcp-pointwise`` the paper's pointwise rule.
@@ -35,17 +35,16 @@ def read_run(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict
 
 def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
     """One row per ``ok`` cell, α and rule (:data:`RULES`: the functional CP every detector gets, band and
-    pointwise, and the detector's ``native`` rule)."""
+    pointwise, and the detector's ``native`` rule). ``params`` holds the cell's resolved detector parameters
+    (a dict, read by plugins' report sections), ``floor_match`` the parameters its floor must share."""
     rows = []
     for result in results:
         if result["status"] != "ok":
             continue
-        resolved = result.get("resolved_params", result["params"])
-        metrics = resolved.get("metrics")
         common = {name: result[name] for name in ("cell", "protocol", "protocol_label", "kind", "ood", "detector",
                                                   "detector_id", "seed")}
-        common |= {"window": resolved.get("window"), "k": resolved.get("k"),
-                   "metrics": ",".join(metrics) if isinstance(metrics, (list, tuple)) else None,
+        common |= {"params": result.get("resolved_params", result["params"]),
+                   "floor_match": tuple(result.get("floor_match", ())),
                    "first_scored_step": result.get("first_scored_step"), "floor": result.get("floor"),
                    **{name: result["timings"].get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s")}}
         for rule, key in RULES.items():

@@ -1,5 +1,8 @@
 """The report's tables, each a pandas DataFrame computed from the cells and rollouts frames.
 
+These are the tables every detector gets; a detector family's own tables come from its plugin's report
+section (:mod:`harness.report.sections`).
+
 Numbers are means over seeds with their standard deviation (``*_mean``,
 ``*_std``, ``n`` seeds); :func:`mean_std_pivot` turns a long table into the
 "0.81 ± 0.03" layout the Markdown and HTML show. AUC does not depend on α or
@@ -14,10 +17,7 @@ import numpy as np
 import pandas as pd
 
 from harness.detect.diagnosis import MODES
-from harness.info.metrics import METRICS, TRIPLET
 from harness.report.frame import BA_COLUMNS
-
-TRI_INFO_PREFIX = "tri-info"
 
 
 def one_row_per_cell(cells: pd.DataFrame) -> pd.DataFrame:
@@ -25,7 +25,8 @@ def one_row_per_cell(cells: pd.DataFrame) -> pd.DataFrame:
     return cells[cells["rule"] == "fcp"].drop_duplicates("cell")
 
 
-def _mean_std(frame: pd.DataFrame, by: Sequence[str], value: str) -> pd.DataFrame:
+def mean_std(frame: pd.DataFrame, by: Sequence[str], value: str) -> pd.DataFrame:
+    """``value``'s mean, standard deviation and count (``n``) per group of ``by``."""
     grouped = frame.groupby(list(by), sort=True, dropna=False)[value]
     out = grouped.agg(["mean", "std", "count"]).reset_index()
     return out.rename(columns={"mean": f"{value}_mean", "std": f"{value}_std", "count": "n"})
@@ -46,7 +47,7 @@ def mean_std_pivot(table: pd.DataFrame, index: str | list[str], columns: str | l
 
 def auc_table(cells: pd.DataFrame) -> pd.DataFrame:
     """AUC (max-pooled score) per detector and protocol."""
-    return _mean_std(one_row_per_cell(cells), ["detector", "protocol_label"], "auc")
+    return mean_std(one_row_per_cell(cells), ["detector", "protocol_label"], "auc")
 
 
 def alpha_table(cells: pd.DataFrame) -> pd.DataFrame:
@@ -61,50 +62,7 @@ def ba_curve_table(cells: pd.DataFrame) -> pd.DataFrame:
     long = cells.melt(id_vars=["protocol_label", "detector", "rule", "alpha", "seed"], value_vars=list(BA_COLUMNS),
                       var_name="progress", value_name="ba")
     long["progress"] = long["progress"].str.removeprefix("ba@").astype(float)
-    return _mean_std(long, ["protocol_label", "detector", "rule", "alpha", "progress"], "ba")
-
-
-def sensitivity_table(cells: pd.DataFrame, parameter: str) -> pd.DataFrame:
-    """AUC against ``parameter`` (``window`` or ``k``) for each detector id, metric set and protocol that varies it.
-
-    The other of the two is held at its most common value in the line (a W sweep at the default k and a
-    k sweep at the default W can share the default cell); cells of another metric set (a single-metric
-    ablation of the same detector) are lines of their own.
-    """
-    other = {"window": "k", "k": "window"}[parameter]
-    per_cell = one_row_per_cell(cells).dropna(subset=[parameter]).assign(metrics=lambda f: f["metrics"].fillna(""))
-    keys = ["detector_id", "metrics", "protocol_label"]
-    held = per_cell[other].isna() | (per_cell[other] == per_cell.groupby(keys)[other].transform(_mode))
-    per_cell = per_cell[held]
-    varied = per_cell.groupby(keys)[parameter].transform("nunique") > 1
-    table = _mean_std(per_cell[varied], [*keys, parameter], "auc")
-    return table.astype({parameter: int})
-
-
-def _mode(values: pd.Series) -> float:
-    counts = values.value_counts()
-    return counts.index[0] if len(counts) else np.nan
-
-
-def _setting(ood: pd.Series) -> pd.Series:
-    return ood.map({False: "ID", True: "OOD"})
-
-
-def logreg_vs_gru_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Single-metric AUC of a logistic regression against the GRU pipeline, ID and OOD, on both AUCs.
-
-    ``measure`` is ``max-pooled`` (each rollout's largest score, the leaderboard's AUC) or ``per-step`` (all
-    scored rollout-steps, the paper's metric for its LogReg figures), so the two models are compared on the
-    same metric, both ways.
-    """
-    per_cell = one_row_per_cell(cells).dropna(subset=["metrics"])
-    single = per_cell[~per_cell["metrics"].str.contains(",")]
-    model = single["detector_id"].map(lambda d: "LogReg" if d == "logreg" else
-                                      "GRU" if d.startswith(TRI_INFO_PREFIX) else None)
-    single = single.assign(model=model, setting=_setting(single["ood"])).dropna(subset=["model"])
-    long = pd.concat([single.assign(measure="max-pooled"),
-                      single.assign(measure="per-step", auc=single["auc_per_step"])], ignore_index=True)
-    return _mean_std(long, ["metrics", "model", "measure", "setting"], "auc").rename(columns={"metrics": "metric"})
+    return mean_std(long, ["protocol_label", "detector", "rule", "alpha", "progress"], "ba")
 
 
 def calibration_table(cells: pd.DataFrame, rule: str = "fcp") -> pd.DataFrame:
@@ -152,7 +110,7 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     by_cell = {cell: frame.set_index("episode_id") for cell, frame in pooled.groupby("cell")}
     out = []
     for (protocol, detector, floor), group in declared.groupby(["protocol_label", "detector", "floor"]):
-        floors = _floor_cells(per_cell, protocol, floor, group["metrics"].iloc[0])
+        floors = _floor_cells(per_cell, protocol, floor, group.iloc[0])
         floor_cell = dict(zip(floors["seed"], floors["cell"]))
         pairs = [(by_cell[cell], by_cell[floor_cell[seed]]) for cell, seed in zip(group["cell"], group["seed"])
                  if seed in floor_cell and cell in by_cell and floor_cell[seed] in by_cell]
@@ -173,17 +131,26 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out, columns=columns)
 
 
-def _floor_cells(per_cell: pd.DataFrame, protocol: str, floor: str, metrics: str | None) -> pd.DataFrame:
-    """The floor's cells under ``protocol`` on the same metric set, its default-labelled entry last per seed.
+def _floor_cells(per_cell: pd.DataFrame, protocol: str, floor: str, mine: pd.Series) -> pd.DataFrame:
+    """The floor's cells under ``protocol`` that agree with the detector's cell ``mine`` on the parameters its
+    plugin declares (``floor_match``), the floor's default-labelled entry last per seed.
 
-    A single-metric variant is judged against a floor on that metric, never against the triplet's floor; a
-    variant with no such floor in the run gets no row. Where the matrix holds several entries of the floor
-    with those metrics, the one labelled by the floor's own id (its defaults) wins.
+    Tri-Info declares ``metrics``: a single-metric variant is judged against a floor on that metric, never
+    against the triplet's floor, and a variant with no such floor in the run gets no row. Where the matrix
+    holds several matching entries of the floor, the one labelled by the floor's own id (its defaults) wins.
     """
-    unlisted = metrics is None or pd.isna(metrics)
-    same_metrics = per_cell["metrics"].isna() if unlisted else per_cell["metrics"] == metrics
-    floors = per_cell[(per_cell["protocol_label"] == protocol) & (per_cell["detector_id"] == floor) & same_metrics]
+    match = mine["floor_match"]
+    floors = per_cell[(per_cell["protocol_label"] == protocol) & (per_cell["detector_id"] == floor)]
+    agree = floors["params"].map(lambda params: all(_same(params.get(name), mine["params"].get(name))
+                                                    for name in match))
+    floors = floors[agree.astype(bool)] if len(floors) else floors
     return floors.assign(default=floors["detector"] == floor).sort_values("default", kind="stable")
+
+
+def _same(a: object, b: object) -> bool:
+    """Parameter equality across JSON round trips (a tuple read back as a list)."""
+    normalise = (lambda v: list(v) if isinstance(v, tuple) else v)
+    return normalise(a) == normalise(b)
 
 
 def scoring_start_table(cells: pd.DataFrame) -> pd.DataFrame:
@@ -193,42 +160,15 @@ def scoring_start_table(cells: pd.DataFrame) -> pd.DataFrame:
     return grouped.agg(first_scored_step="min", latest_first_scored_step="max").reset_index()
 
 
-def metric_group(metrics: str) -> str:
-    """The ablation row a metric set belongs to."""
-    names = metrics.split(",")
-    if tuple(names) == TRIPLET:
-        return "triplet"
-    if sorted(names) == sorted(METRICS):
-        return "all eight"
-    return {1: "single", 2: "pair"}.get(len(names), f"{len(names)} metrics")
-
-
-def ablation_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Tri-Info AUC by metric set (triplet, pairs, singles, all eight), ID and OOD.
-
-    Only cells at the protocol's most common W and k count, so W and k sweeps do not blur the triplet's row,
-    and only protocols where more than one metric set ran, so every row averages the same protocols.
-    """
-    per_cell = one_row_per_cell(cells)
-    tri = per_cell[per_cell["detector_id"].str.startswith(TRI_INFO_PREFIX)].dropna(subset=["metrics"])
-    for parameter in ("window", "k"):
-        tri = tri[tri[parameter] == tri.groupby("protocol_label")[parameter].transform(_mode)]
-    tri = tri[tri.groupby("protocol_label")["metrics"].transform("nunique") > 1]
-    tri = tri.assign(group=tri["metrics"].map(metric_group), setting=_setting(tri["ood"]))
-    return _mean_std(tri, ["group", "metrics", "setting"], "auc")
-
-
 def latency_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Per detector id and window: the median cost per step of one online monitor update and of batch scoring (µs).
+    """Per detector (label, so each swept variant has its row): the median cost per step of one online monitor
+    update and of batch scoring (µs), over its cells.
 
     The monitor cost is one inference in a control loop (empty for detectors without a streaming monitor).
     """
-    per_cell = one_row_per_cell(cells).assign(window=lambda f: f["window"].fillna(-1).astype(int))
-    grouped = per_cell.groupby(["detector_id", "window"])
-    out = grouped.agg(monitor_us_median=("monitor_step_us", "median"), batch_us_median=("score_per_step_us", "median"),
-                      n=("cell", "count")).reset_index()
-    out["window"] = out["window"].map(lambda w: "–" if w < 0 else str(w))
-    return out
+    grouped = one_row_per_cell(cells).groupby(["detector", "detector_id"])
+    return grouped.agg(monitor_us_median=("monitor_step_us", "median"),
+                       batch_us_median=("score_per_step_us", "median"), n=("cell", "count")).reset_index()
 
 
 def _attributed(rollouts: pd.DataFrame) -> pd.DataFrame:

@@ -1,6 +1,7 @@
 """Numbers where the user is: the tables that ``failbench run`` and ``failbench report`` print.
 
-Missing values print as ``–``, as in the HTML leaderboard.
+Missing values print as ``–``, as in the HTML leaderboard. Labels are escaped, so a swept variant such as
+``var[window=20]`` prints whole rather than as rich markup.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import pandas as pd
+from rich.markup import escape
 from rich.table import Table
 
 MISSING = "–"
@@ -22,8 +24,8 @@ def cells_table(results: Sequence[dict[str, Any]]) -> Table:
     for column in ("protocol", "detector", "seed", "status", "AUC [95%]"):
         table.add_column(column, justify="right" if column in ("seed", "AUC [95%]") else "left")
     for result in sorted(results, key=lambda r: (r["protocol"], r["detector"], r["seed"])):
-        table.add_row(result["protocol"], result["detector"], str(result["seed"]), result["status"],
-                      _auc_text(result))
+        table.add_row(*map(escape, (result["protocol"], result["detector"], str(result["seed"]),
+                                    result["status"], _auc_text(result))))
     return table
 
 
@@ -38,8 +40,8 @@ def _auc_text(result: dict[str, Any]) -> str:
 
 
 def first_errors(errored: Sequence[dict[str, Any]], run_dir: Any) -> str:
-    """The first errored cell of each kind of error (the exception's type), with how many cells share it and
-    the result file holding its traceback."""
+    """The first errored cell of each kind of error (the exception's type), with how many cells share it, the
+    stage that raised it and the result file holding its traceback."""
     from harness.rundir import RESULT_FILE, cell_dir
 
     kinds: dict[str, list[dict[str, Any]]] = {}
@@ -48,8 +50,9 @@ def first_errors(errored: Sequence[dict[str, Any]], run_dir: Any) -> str:
     lines = [f"{len(errored)} cell(s) errored ({len(kinds)} kind(s)); the first of each:"]
     for kind, results in kinds.items():
         first = results[0]
-        lines.append(f"  {kind} in {len(results)} cell(s), e.g. {first['protocol']} / {first['detector']} / seed "
-                     f"{first['seed']}: {first.get('reason', '').strip()}")
+        stages = sorted({result.get("stage", "?") for result in results})
+        lines.append(f"  {kind} in {len(results)} cell(s) at the {'/'.join(stages)} stage, e.g. {first['protocol']} "
+                     f"/ {first['detector']} / seed {first['seed']}: {first.get('reason', '').strip()}")
         lines.append(f"    traceback: {cell_dir(run_dir, first['cell']) / RESULT_FILE}")
     return "\n".join(lines)
 
@@ -73,7 +76,7 @@ def frame_table(frame: pd.DataFrame, title: str) -> Table:
         numeric = pd.api.types.is_numeric_dtype(frame[column])
         table.add_column(str(column), justify="right" if numeric else "left")
     for row in frame.itertuples(index=False):
-        table.add_row(*(number(value) for value in row))
+        table.add_row(*(escape(number(value)) for value in row))
     return table
 
 

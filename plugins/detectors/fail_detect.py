@@ -6,7 +6,7 @@ and score each step on its own, with no accumulation; the harness's
 functional CP band then gives the alarm, as in FAIL-Detect.
 
 * ``fail-detect``: logpZO, ‖x + v̂(x, 0)‖² of a flow-matching velocity field
-  on the standardised state embedding (:class:`~harness.detect.density.FlowMatchingDensity`).
+  on the standardised state embedding (:class:`~plugins.detectors.density.FlowMatchingDensity`).
 * ``fail-detect-rnd``: random network distillation on the state embedding
   concatenated with the executed action, score = the L2 prediction error.
   FAIL-Detect's RND conditions a UNet over the action chunk on the
@@ -24,13 +24,13 @@ import numpy as np
 
 from harness.contracts import Capabilities, Detector, StepRecord
 from harness.data import RolloutSet
-from harness.detect.density import FlowMatchingDensity, RandomNetworkDistillation
+from plugins.detectors.density import FlowMatchingDensity, RandomNetworkDistillation
 
 KINDS = ("logpzo", "rnd")
 
 
 class FailDetectDetector(Detector):
-    """``kind="logpzo"`` or ``"rnd"``; network size and training as in :mod:`harness.detect.density`.
+    """``kind="logpzo"`` or ``"rnd"``; network size and training as in :mod:`plugins.detectors.density`.
 
     Learned: ``model_`` and ``bound_shapes_``.
     """

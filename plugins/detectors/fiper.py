@@ -29,7 +29,7 @@ import numpy as np
 from harness.contracts import Capabilities, Detector
 from harness.data import Rollout, RolloutSet
 from harness.detect.conformal import FunctionalCP, progress_of
-from harness.detect.density import RandomNetworkDistillation
+from plugins.detectors.density import RandomNetworkDistillation
 from harness.info import chunks
 
 
@@ -44,7 +44,7 @@ def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
 
 class FiperDetector(Detector):
     """Native FIPER. ``window``: calls averaged; RND network and training sizes as in
-    :class:`~harness.detect.density.RandomNetworkDistillation`.
+    :class:`~plugins.detectors.density.RandomNetworkDistillation`.
 
     Learned: ``rnd_`` (on the state embedding), ``stats_`` (mean, std of each
     windowed indicator over the training successes), ``bound_shapes_`` and,

@@ -20,7 +20,7 @@ import numpy as np
 
 from harness.contracts import Detector
 from harness.data import RolloutSet
-from harness.detect.logreg import fit_step_logreg, predict_steps
+from plugins.detectors.step_logreg import fit_step_logreg, predict_steps
 from harness.detect.signals import InfoSignals
 from harness.info import TRIPLET, MetricScaler
 

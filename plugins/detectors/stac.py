@@ -21,7 +21,7 @@ import numpy as np
 
 from harness.contracts import Capabilities, Detector, StepRecord
 from harness.data import RolloutSet
-from harness.detect.native import QuantileRule
+from plugins.detectors.native import QuantileRule
 from harness.detect.fixed_signals import training_sources
 from harness.detect.pipeline import resolve_source
 from harness.info import chunks

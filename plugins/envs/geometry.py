@@ -51,20 +51,6 @@ def rotation_between(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(sin_half, delta[0]) * delta[1:] / sin_half
 
 
-def yaw_of(q: np.ndarray) -> float:
-    """The heading of a quaternion's x axis in the base xy plane."""
-    x_axis = quat_rotate(q, np.array([1.0, 0.0, 0.0]))
-    return float(np.arctan2(x_axis[1], x_axis[0]))
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """The rotation matrix of the unit quaternion ``q``."""
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     """The unit quaternion (w >= 0) of the rotation matrix ``m``."""
     trace = np.trace(m)

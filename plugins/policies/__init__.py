@@ -13,15 +13,17 @@ from __future__ import annotations
 from harness.plugins import PluginSpec, hookimpl
 
 _LEROBOT = ("torch", "lerobot")
+_TRAINER = "plugins.policies.training:train_policy"
 
 
 @hookimpl
 def failbench_register_policies() -> list[PluginSpec]:
     return [
         PluginSpec("lerobot-act", "plugins.policies.lerobot_policy:ACTPolicyAdapter", dependencies=_LEROBOT,
+                   trainer=_TRAINER,
                    summary="LeRobot ACT checkpoint (checkpoint=CKPT); deterministic, no sampled chunks"),
         PluginSpec("lerobot-diffusion", "plugins.policies.lerobot_policy:DiffusionPolicyAdapter",
-                   dependencies=_LEROBOT,
+                   dependencies=_LEROBOT, trainer=_TRAINER,
                    summary="LeRobot Diffusion Policy checkpoint (checkpoint=CKPT); samples=16 chunks per call"),
         PluginSpec("scripted", "plugins.policies.scripted:ScriptedPolicy",
                    summary="the env's scripted expert with Gaussian action noise (noise=0.0); identity encoder"),

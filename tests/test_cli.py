@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 
 FAILBENCH = Path(sys.executable).parent / "failbench"
+ROOT = Path(__file__).parents[1]
 runner = CliRunner()
 
 
@@ -111,3 +113,38 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     second = _script("demo", "--out", str(out), timeout=1200)
     assert second.returncode == 0, second.stdout + second.stderr
     assert second.stdout.count(" 0 written now") == 3 and "8 already finished" in second.stdout
+
+    walked = _plugin_walkthrough(out, tmp_path / "fresh")
+    assert walked.returncode == 0, walked.stdout + walked.stderr
+    text = walked.stdout
+    assert "failbench-example 0.1.0" in text and "action-jerk passes all 13 conformance checks" in text
+    assert "8 cells: 0 already finished, ran 8 (8 ok)" in text
+    assert "action-jerk[smoothing=0.5]" in text  # a swept label prints whole, not eaten as rich markup
+    board = (tmp_path / "fresh" / "leaderboards" / "jerk" / "index.html").read_text()
+    assert "failbench-example" in board and "Action jerk: AUC against its smoothing" in board
+    assert "action-jerk[smoothing=0.5]" in board and "var" in board and "fail-detect" in board
+    assert "threshold" in text and "streamed scores equal the offline scores" in text
+
+
+def _plugin_walkthrough(demo: Path, folder: Path) -> subprocess.CompletedProcess:
+    """The README's plugin walkthrough, word for word, in a fresh folder holding the quickstart's store
+    (``runs/demo``), the example package and ``scripts/``. There ``.venv/bin`` runs this interpreter, and its
+    pip installs into the folder (``--target``), so the project's virtualenv is left untouched."""
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("<!-- plugin-walkthrough -->\n```bash\n")[1].split("```\n<!-- /plugin-walkthrough -->")[0]
+    shutil.copytree(ROOT / "tests" / "plugin_dists" / "example", folder / "failbench-example",
+                    ignore=shutil.ignore_patterns("build", "*.egg-info"))
+    (folder / "runs").mkdir()
+    (folder / "runs" / "demo").symlink_to(demo)
+    (folder / "scripts").symlink_to(ROOT / "scripts")
+    site, bin_dir = folder / "site", folder / ".venv" / "bin"
+    bin_dir.mkdir(parents=True)
+    shims = {"pip": f'[ "$1" = install ] && shift; exec {sys.executable} -m pip install --quiet --no-deps '
+                    f'--no-build-isolation --no-index --disable-pip-version-check --target {site} "$@"',
+             "failbench": f'exec {FAILBENCH} "$@"', "python": f'exec {sys.executable} "$@"'}
+    for name, body in shims.items():
+        (bin_dir / name).write_text(f"#!/usr/bin/env bash\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    path = os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))
+    return subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=folder, capture_output=True, text=True,
+                          timeout=1200, env=dict(os.environ, PYTHONPATH=path, COLUMNS="300"))

@@ -46,6 +46,7 @@ from harness.eval import alarm_stats, balanced_accuracy_vs_progress, evaluate, f
 from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
 from harness.info.signals import default_cache
 from harness.protocols.matrix import Cell
+from harness.protocols.splits import Split
 from harness.rundir import RESULT_SCHEMA_VERSION, Status
 
 #: The headline alarm rule, and the result key of each rule's per-α metrics.
@@ -106,7 +107,8 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
     spec = _spec(cell)
     params = detector_params(cell)
     result: dict[str, Any] = {
-        "schema_version": RESULT_SCHEMA_VERSION, "cell": key, "protocol": protocol.name, "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
+        "schema_version": RESULT_SCHEMA_VERSION, "cell": key, "protocol": protocol.name,
+        "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
         "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
         "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": spec.floor,
         "floor_match": list(spec.floor_match), "summary": spec.summary,
@@ -141,7 +143,7 @@ class CellRun:
     params: dict[str, Any]
     result: dict[str, Any]
     columns: dict[str, list[Any]] = field(default_factory=dict)
-    split: Any = None
+    split: Split | None = None
     detector: Any = None
     capabilities: Capabilities = field(default_factory=Capabilities)
     calibration: RolloutSet | None = None

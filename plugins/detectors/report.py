@@ -63,7 +63,7 @@ class TriInfoSection(ReportSection):
 
 def _with_signal_params(cells: pd.DataFrame) -> pd.DataFrame:
     """The cells with their window, k and metric set (comma-joined) as columns, read from their parameters."""
-    params = cells["params"] if len(cells) else pd.Series([], dtype=object)
+    params = cells["params"]
     metrics = params.map(lambda p: ",".join(p["metrics"]) if isinstance(p.get("metrics"), (list, tuple)) else None)
     return cells.assign(window=params.map(lambda p: p.get("window")), k=params.map(lambda p: p.get("k")),
                         metrics=metrics)

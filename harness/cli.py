@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Annotated, Any, Optional, TypeVar
 
@@ -14,11 +15,39 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 import harness
+from harness.errors import FailbenchError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="failbench: benchmark harness for predicting failures of robot policies.")
 console = Console()
 _Item = TypeVar("_Item")
+_Command = TypeVar("_Command", bound=Callable[..., Any])
+
+#: What a command reports as one red line and exit status 2 instead of a traceback: failbench's own errors
+#: (each names the file, episode, field or option at fault) and a path that must, or must not, exist.
+USER_ERRORS = (FailbenchError, FileExistsError, FileNotFoundError)
+
+
+def _user_errors_exit_2(command: _Command) -> _Command:
+    """The CLI's one error handler: ``command``, with :data:`USER_ERRORS` printed as ``error: ...`` and exit 2."""
+    @functools.wraps(command)
+    def handled(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except USER_ERRORS as error:
+            console.print(f"[red]error:[/red] {escape(str(error))}")
+            raise typer.Exit(2) from None
+
+    return handled  # type: ignore[return-value]
+
+
+def _command(group: typer.Typer, name: str | None = None) -> Callable[[_Command], _Command]:
+    """Register a command of ``group`` behind the one error handler."""
+    def register(command: _Command) -> _Command:
+        group.command(name)(_user_errors_exit_2(command))
+        return command
+
+    return register
 
 
 def _progress(items: Iterable[_Item], description: str = "working") -> Iterable[_Item]:
@@ -47,7 +76,7 @@ def main(version: Annotated[Optional[bool], typer.Option(
     """failbench: benchmark harness for predicting failures of robot policies."""
 
 
-@app.command("list")
+@_command(app, "list")
 def list_plugins(
     kind: Annotated[Optional[str], typer.Argument(
         help="detectors, envs, policies or report_sections (default: all).")] = None,
@@ -91,7 +120,7 @@ def list_plugins(
         console.print(table)
 
 
-@app.command()
+@_command(app)
 def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory.")]) -> None:
     """Summarise a rollout store: episodes and success rate per source, dimensions, failure modes, embeddings.
 
@@ -122,7 +151,7 @@ def inspect(store: Annotated[Path, typer.Argument(help="A RolloutStore directory
     console.print(dims)
 
 
-@app.command("check")
+@_command(app, "check")
 def check_command(detector: Annotated[str, typer.Argument(help="A registered detector id.")],
                   seed: Annotated[int, typer.Option(help="Seed of the synthetic data and the fits.")] = 0) -> None:
     """Run the detector conformance suite (harness.testing.check_detector) and say what passed."""
@@ -141,20 +170,16 @@ store_app = typer.Typer(no_args_is_help=True, help="Look after a rollout store: 
 app.add_typer(store_app, name="store")
 
 
-@store_app.command("check")
+@_command(store_app, "check")
 def store_check_command(
     store: Annotated[Path, typer.Argument(help="A RolloutStore directory.")],
     repair: Annotated[bool, typer.Option(help="Move every damaged episode file into STORE/quarantine/ (kept, not "
                                               "deleted), so reading and appending go on.")] = False,
 ) -> None:
     """Read every episode file in full and name those that are damaged; exit 1 if any is left in place."""
-    from harness.data import RolloutStore, StoreError
+    from harness.data import RolloutStore
 
-    try:
-        opened = RolloutStore(store)
-    except StoreError as error:
-        console.print(f"[red]{escape(str(error))}[/red]")
-        raise typer.Exit(2) from None
+    opened = RolloutStore(store)
     damaged = opened.check()
     for episode in damaged:
         console.print(escape(f"damaged: {episode.problem}"))
@@ -170,7 +195,7 @@ def store_check_command(
                          f"remain, and collecting again records the moved episodes anew"))
 
 
-@app.command("import-lerobot")
+@_command(app, "import-lerobot")
 def import_lerobot_command(
     source: Annotated[Path, typer.Argument(help="A LeRobotDataset v3.0 folder.")],
     out: Annotated[Path, typer.Option("--out", help="RolloutStore to append to (created if missing).")],
@@ -209,7 +234,7 @@ def _parse_mapping(item: str, option: str = "--feature", *, form: str = "FIELD=F
     return key, value
 
 
-@app.command("export-lerobot")
+@_command(app, "export-lerobot")
 def export_lerobot_command(
     store: Annotated[Path, typer.Argument(help="A RolloutStore directory.")],
     out: Annotated[Path, typer.Option("--out", help="New folder for the LeRobot dataset.")],
@@ -229,7 +254,7 @@ def export_lerobot_command(
     console.print(f"exported {len(rollouts)} episode(s) to {path}")
 
 
-@app.command("train-policy")
+@_command(app, "train-policy")
 def train_policy_command(
     policy: Annotated[str, typer.Option(help="A policy whose plugin declares a trainer (lerobot-act, "
                                              "lerobot-diffusion).")],
@@ -245,7 +270,6 @@ def train_policy_command(
 ) -> None:
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
     from harness import train_policy
-    from harness.errors import FailbenchError
 
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
     with _bar("loss") as bar:
@@ -255,17 +279,13 @@ def train_policy_command(
         def report(stage: str, done: int, total: int, loss: float | None) -> None:
             bar.update(tasks[stage], completed=done, total=total, loss="" if loss is None else f"loss {loss:.4f}")
 
-        try:
-            info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
-                                obs_mode=obs_mode, overrides=overrides, progress=report)
-        except (ValueError, FailbenchError) as error:
-            console.print(f"[red]error:[/red] {escape(str(error))}")
-            raise typer.Exit(2) from None
+        info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
+                            obs_mode=obs_mode, overrides=overrides, progress=report)
     console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {env} for {info.steps} "
                   f"steps, final loss {info.final_loss:.4f} -> {out}")
 
 
-@app.command("collect")
+@_command(app, "collect")
 def collect_command(
     env: Annotated[str, typer.Option(help="Environment id, e.g. maniskill:PickCube-v1.")],
     policy: Annotated[str, typer.Option(help="POLICY or POLICY:CHECKPOINT, e.g. scripted or lerobot-act:ckpt/.")],
@@ -295,10 +315,7 @@ def collect_command(
     from harness.collect.collector import PolicyRef, collect
 
     options = dict(_parse_mapping(item, "--option", form="KEY=VALUE", json_values=True) for item in option or [])
-    try:
-        ref = PolicyRef.parse(policy, options, name=name)
-    except ValueError as error:
-        raise typer.BadParameter(str(error), param_hint="--policy") from None
+    ref = PolicyRef.parse(policy, options, name=name)
     with _bar("rate") as bar:
         task = bar.add_task(escape(f"{ref.name} on {env}"), total=None, rate="")
 
@@ -308,21 +325,17 @@ def collect_command(
             bar.update(task, completed=state.done, total=state.total,
                        rate=f"{rate} {state.steps_per_s:.0f} steps/s{errors}")
 
-        try:
-            summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
-                              executor=executor, address=address, timeout_s=timeout,
-                              env_options={"obs_mode": obs_mode, "terminate_on_success": not full_length,
-                                           **({"max_steps": max_steps} if max_steps else {})},
-                              progress=report)
-        except ValueError as error:
-            console.print(f"[red]error:[/red] {escape(str(error))}")
-            raise typer.Exit(2) from None
+        summary = collect(env, ref, out, episodes=episodes, inject=inject.split(","), seed=seed, workers=workers,
+                          executor=executor, address=address, timeout_s=timeout,
+                          env_options={"obs_mode": obs_mode, "terminate_on_success": not full_length,
+                                       **({"max_steps": max_steps} if max_steps else {})},
+                          progress=report)
     console.print(escape(str(summary)))
     if summary.errors.errored:
         raise typer.Exit(code=1)
 
 
-@app.command("run")
+@_command(app, "run")
 def run_command(
     matrix: Annotated[Path, typer.Argument(help="A protocol matrix TOML file.")],
     out: Annotated[Path, typer.Option(help="Run directory (resumes if it exists).")],
@@ -342,13 +355,9 @@ def run_command(
     from harness.protocols import EXECUTORS, MatrixError, load_matrix, run_matrix
     from harness.report.terminal import cells_table, first_errors
 
-    try:
-        parsed = load_matrix(matrix)
-        if executor not in EXECUTORS:
-            raise MatrixError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    except MatrixError as error:
-        console.print(f"[red]{error}[/red]")
-        raise typer.Exit(2) from None
+    parsed = load_matrix(matrix)
+    if executor not in EXECUTORS:
+        raise MatrixError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     with _bar() as bar:
         task = bar.add_task("cells", total=None)
 
@@ -360,12 +369,8 @@ def run_command(
                        description=escape(f"{result['protocol']} / {result['detector']} / seed {result['seed']}: "
                                           f"{result['status']}"))
 
-        try:
-            summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address,
-                                 rerun=rerun or (), progress=report)
-        except MatrixError as error:
-            console.print(f"[red]{error}[/red]")
-            raise typer.Exit(2) from None
+        summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address, rerun=rerun or (),
+                             progress=report)
     if ran:
         console.print(cells_table(ran))
     console.print(f"{summary.total} cells: {summary.skipped} already finished, ran "
@@ -377,7 +382,7 @@ def run_command(
         raise typer.Exit(code=1)
 
 
-@app.command("report")
+@_command(app, "report")
 def report_command(
     run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
     out: Annotated[Optional[Path], typer.Option(help="Report folder (default RUN_DIR/report).")] = None,
@@ -387,15 +392,10 @@ def report_command(
 ) -> None:
     """Tables (CSV) and figures (PNG) of a run: BA curves, AUC, alpha, calibration, floors, latency, modes, and
     the sections of the plugins whose detectors ran (Tri-Info's ablations and sweeps)."""
-    from harness.errors import FailbenchError
     from harness.report import write_report
     from harness.report.terminal import headline_tables
 
-    try:
-        report = write_report(run_dir, out, store_figures=store_figures, progress=_progress)
-    except FailbenchError as error:  # an unreadable run file, a report section that fails or is unavailable
-        console.print(f"[red]{escape(str(error))}[/red]")
-        raise typer.Exit(2) from None
+    report = write_report(run_dir, out, store_figures=store_figures, progress=_progress)
     folder = out or run_dir / "report"
     for table in headline_tables(report.tables):
         console.print(table)
@@ -403,7 +403,7 @@ def report_command(
     console.print(f"{len(report.files['csv'])} tables{empty} and {len(report.files['png'])} figures -> {folder}")
 
 
-@app.command("publish")
+@_command(app, "publish")
 def publish_command(
     run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
     out: Annotated[Path, typer.Option(help="Leaderboard folder, e.g. leaderboards/NAME.")],
@@ -413,18 +413,13 @@ def publish_command(
                                                   dir_okay=False)] = None,
 ) -> None:
     """Publish a run as a leaderboard: Markdown, CSV, JSON and a static HTML site (no network assets)."""
-    from harness.errors import FailbenchError
     from harness.leaderboard import publish
 
-    try:
-        published = publish(run_dir, out, name=name, notes=notes)
-    except FailbenchError as error:
-        console.print(f"[red]{escape(str(error))}[/red]")
-        raise typer.Exit(2) from None
+    published = publish(run_dir, out, name=name, notes=notes)
     console.print(f"leaderboard -> {out}/README.md, {len(published.pages)} HTML pages ({out}/index.html)")
 
 
-@app.command("dashboard")
+@_command(app, "dashboard")
 def dashboard_command(
     run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
     episode: Annotated[Optional[str], typer.Option(help="Episode id (a test episode of the chosen cell).")] = None,
@@ -436,24 +431,19 @@ def dashboard_command(
     out: Annotated[Optional[Path], typer.Option(help="Folder (default RUN_DIR/dashboard).")] = None,
 ) -> None:
     """Signals, fused P(failure) against theta(t), the alarm and the diagnosed and injected modes of a rollout."""
-    from harness.report import RunDirectoryError
-    from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
+    from harness.report.dashboard import episode_view, write_dashboard, write_gallery
 
     folder = out or run_dir / "dashboard"
-    try:
-        view = episode_view(run_dir, episode, detector=detector, protocol=protocol, seed=seed, alpha=alpha)
-        png, page = write_dashboard(view, folder)
-        console.print(f"{view.episode_id}: {png} and {page}")
-        if gallery:
-            png, page = write_gallery(run_dir, folder, count=gallery, detector=detector, protocol=protocol,
-                                      seed=seed, alpha=alpha)
-            console.print(f"gallery of {gallery}: {png} and {page}")
-    except (RunDirectoryError, DashboardError) as error:
-        console.print(f"[red]{error}[/red]")
-        raise typer.Exit(2) from None
+    view = episode_view(run_dir, episode, detector=detector, protocol=protocol, seed=seed, alpha=alpha)
+    png, page = write_dashboard(view, folder)
+    console.print(f"{view.episode_id}: {png} and {page}")
+    if gallery:
+        png, page = write_gallery(run_dir, folder, count=gallery, detector=detector, protocol=protocol,
+                                  seed=seed, alpha=alpha)
+        console.print(f"gallery of {gallery}: {png} and {page}")
 
 
-@app.command()
+@_command(app)
 def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("runs/demo")) -> None:
     """The quickstart: train a tiny ACT, collect rollouts, run a mini matrix, publish a leaderboard page."""
     from harness.demo import run_demo
@@ -484,12 +474,5 @@ def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs."
 
 
 def run() -> None:
-    """Console-script entry point with readable errors instead of tracebacks for failbench's own errors (every
-    one derives from :class:`~harness.errors.FailbenchError`)."""
-    from harness.errors import FailbenchError
-
-    try:
-        app()
-    except (FailbenchError, FileExistsError, FileNotFoundError) as error:
-        console.print(f"[red]error:[/red] {error}")
-        raise SystemExit(2) from None
+    """Console-script entry point (every command reports failbench's own errors through one handler)."""
+    app()

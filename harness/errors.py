@@ -12,9 +12,14 @@ from harness.data.errors import (
 )
 
 __all__ = [
-    "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError", "MonitorUnavailableError",
+    "ConfigurationError", "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError", "MonitorUnavailableError",
     "NotApplicableError", "NotFittedError", "PluginUnavailableError", "RolloutValidationError", "StoreError", "UnknownPluginError",
 ]
+
+
+class ConfigurationError(FailbenchError, ValueError):
+    """An argument or setting outside its domain (a count below 1, an unknown executor), or a request that
+    contradicts what is already on disk (a collection whose options differ from its store's episodes)."""
 
 
 class UnknownPluginError(FailbenchError, KeyError):

@@ -97,6 +97,23 @@ def test_errors_are_reported_without_a_traceback(tmp_path):
     assert "Traceback" not in result.stdout + result.stderr
 
 
+def test_every_command_reports_bad_input_through_the_one_handler(tmp_path):
+    """Each command given a folder that is not what it reads, or a bad count: one ``error:`` line, exit 2, no
+    exception left to the caller (typer's runner sees the handler's exit, not failbench's error)."""
+    missing = tmp_path / "nowhere"
+    commands = [["inspect", missing], ["store", "check", missing], ["report", tmp_path], ["publish", tmp_path,
+                "--out", tmp_path / "board"], ["dashboard", tmp_path], ["run", missing, "--out", tmp_path / "run"],
+                ["export-lerobot", missing, "--out", tmp_path / "ds"],
+                ["collect", "--env", "synthetic:reach", "--policy", "scripted", "--episodes", "0", "--out",
+                 tmp_path / "store"]]
+    for command in commands:
+        result = runner.invoke(app, list(map(str, command)), env={"COLUMNS": "300"})
+        assert result.exit_code == 2 and isinstance(result.exception, SystemExit), (command, result.output)
+        errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+        assert len(errors) == 1 and "Traceback" not in result.output, (command, result.output)
+    assert not (tmp_path / "board").exists() and not (tmp_path / "run").exists()
+
+
 def test_demo_runs_end_to_end_and_resumes(tmp_path):
     out = tmp_path / "demo"
     first = _script("demo", "--out", str(out), timeout=1200)

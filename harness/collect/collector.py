@@ -42,6 +42,7 @@ from harness.collect.episode import EpisodeResult, EpisodeSpec, Policy
 from harness.collect.fingerprint import checkpoint_sha256
 from harness.collect.pool import EpisodePool, ErrorSummary, summarize_errors
 from harness.data import Rollout, RolloutStore, RolloutValidationError
+from harness.errors import ConfigurationError
 
 Executor = Literal["local", "ray"]
 EXECUTORS: tuple[str, ...] = ("local", "ray")
@@ -67,7 +68,7 @@ class PolicyRef:
         """``POLICY`` or ``POLICY:CKPT`` (a checkpoint folder) plus options."""
         policy_id, _, checkpoint = text.partition(":")
         if not policy_id:
-            raise ValueError(f"expected POLICY or POLICY:CHECKPOINT, got {text!r}")
+            raise ConfigurationError(f"expected POLICY or POLICY:CHECKPOINT, got {text!r}")
         if checkpoint and not Path(checkpoint).is_dir():
             raise FileNotFoundError(f"{checkpoint}: no such checkpoint folder (from --policy {text!r})")
         return cls(policy_id, str(Path(checkpoint).resolve()) if checkpoint else None,
@@ -110,10 +111,10 @@ def plan(env_id: str, policy: PolicyRef, *, episodes: int, inject: Sequence[str]
     (``drop+obs_noise:magnitude=0.01``); ``none`` leaves natural failures only.
     """
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise ConfigurationError(f"episodes must be >= 1, got {episodes}")
     modes = [mode.strip() for mode in inject if mode.strip()] or ["none"]
     if len(set(modes)) != len(modes):
-        raise ValueError(f"injection modes repeat: {modes}")
+        raise ConfigurationError(f"injection modes repeat: {modes}")
     return [CollectJob(episode_id(env_id, policy.name, mode, s), mode,
                        EpisodeSpec(env_id, s, policy=policy, inject=mode.replace("+", ","),
                                    env_options=dict(env_options or {}), max_steps=max_steps))
@@ -182,9 +183,9 @@ def collect(env_id: str, policy: PolicyRef, store: RolloutStore | str | Path, *,
     their environments and checkpoints) instead of a new one of ``workers``.
     """
     if executor not in EXECUTORS:
-        raise ValueError(f"unknown executor {executor!r}; use one of {EXECUTORS}")
+        raise ConfigurationError(f"unknown executor {executor!r}; use one of {EXECUTORS}")
     if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+        raise ConfigurationError(f"workers must be >= 1, got {workers}")
     store = store if isinstance(store, RolloutStore) else RolloutStore(store, create=True)
     jobs = plan(env_id, policy, episodes=episodes, inject=inject, seed=seed, env_options=env_options,
                 max_steps=max_steps)
@@ -233,12 +234,12 @@ def _check_same_source(store: RolloutStore, stored: tuple[str, dict[str, Any]] |
     episode, meta = stored
     recorded = meta.get("env_options")
     if recorded is not None and _effective_env_options(recorded) != _effective_env_options(options):
-        raise ValueError(f"{store.path}: episode {episode!r} of ({policy.name}, {env_id}) was collected with env "
+        raise ConfigurationError(f"{store.path}: episode {episode!r} of ({policy.name}, {env_id}) was collected with env "
                          f"options {recorded}, this run uses {options}; collect into another store or with the "
                          "same options (e.g. --full-length)")
     recorded_sha, wanted_sha = meta.get("checkpoint_sha256"), checkpoint_sha256(policy.checkpoint)
     if "checkpoint_sha256" in meta and recorded_sha != wanted_sha:
-        raise ValueError(f"{store.path}: episode {episode!r} of ({policy.name}, {env_id}) came from checkpoint "
+        raise ConfigurationError(f"{store.path}: episode {episode!r} of ({policy.name}, {env_id}) came from checkpoint "
                          f"sha256 {recorded_sha}, {policy.checkpoint} now hashes to {wanted_sha}; collect this "
                          "network into another store, or under another name (--name)")
 
@@ -251,7 +252,7 @@ def _check_same_embedding_rate(store: RolloutStore, stored: tuple[str, dict[str,
         return
     episode, meta = stored
     if meta["embedding_rate"] != result.embedding_rate:
-        raise ValueError(f"{store.path}: episode {episode!r} of ({policy.name}, {job.spec.env_id}) has embedding "
+        raise ConfigurationError(f"{store.path}: episode {episode!r} of ({policy.name}, {job.spec.env_id}) has embedding "
                          f"rate {meta['embedding_rate']}, this run's {job.episode_id!r} has {result.embedding_rate}; "
                          "collect into another store, or under another name (--name)")
 

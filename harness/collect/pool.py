@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from harness.collect.episode import EpisodeResult, EpisodeSpec, run_episode
+from harness.errors import ConfigurationError
 
 #: How many distinct environments a worker keeps open at once.
 MAX_ENVS_PER_WORKER = 2
@@ -96,9 +97,9 @@ class EpisodePool:
 
     def __init__(self, workers: int = 2, *, timeout_s: float = 300.0) -> None:
         if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+            raise ConfigurationError(f"workers must be >= 1, got {workers}")
         if timeout_s <= 0:
-            raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
+            raise ConfigurationError(f"timeout_s must be > 0, got {timeout_s}")
         self.timeout_s = float(timeout_s)
         self.restarts = 0
         self._context = multiprocessing.get_context("spawn")

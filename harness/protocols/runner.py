@@ -44,6 +44,7 @@ import pyarrow.parquet as pq
 
 from harness.atomic import atomic_directory, atomic_write_text
 from harness.data import RolloutStore
+from harness.errors import ConfigurationError
 from harness.protocols.cells import FINISHED, CellOutcome, run_cell, versions
 from harness.protocols.matrix import Cell, Matrix, MatrixError, expand
 from harness.provenance import CORE_CODE, source_hash
@@ -190,11 +191,11 @@ def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "
     cluster this process already joined, else a new local one).
     """
     if executor not in EXECUTORS:
-        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+        raise ConfigurationError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     if workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
+        raise ConfigurationError(f"workers must be at least 1, got {workers}")
     if address is not None and executor != "ray":
-        raise ValueError(f"address is for the ray executor; the {executor} executor takes none")
+        raise ConfigurationError(f"address is for the ray executor; the {executor} executor takes none")
     out = Path(out)
     (out / CELLS_DIR).mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from harness.atomic import atomic_directory
+from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo, make_config, policy_type
 from plugins.policies.demos import record_demos
 from plugins.policies.features import ObsMode
@@ -50,7 +51,7 @@ def train_policy(policy_id: str, env_id: str, out: str | Path, *, demos: int = 5
     if out.exists():
         raise FileExistsError(f"{out}: already exists; choose a new checkpoint folder")
     if steps < 1 or batch_size < 1:
-        raise ValueError(f"steps and batch_size must be >= 1, got {steps} and {batch_size}")
+        raise ConfigurationError(f"steps and batch_size must be >= 1, got {steps} and {batch_size}")
     policy_type(policy_id)
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})

@@ -84,8 +84,8 @@ def _run(benchmark, matrix, root, name, monkeypatch, *, executor="local", warm=F
     assert summary.total == 45 and summary.counts.get("error", 0) == 0
     results = load_results(root / f"{name}-0")
     benchmark.extra_info["cells"] = summary.counts
-    benchmark.extra_info["signal_cache_hits"] = sum(r.get("signal_cache", {}).get("hits", 0) for r in results)
-    benchmark.extra_info["signal_cache_misses"] = sum(r.get("signal_cache", {}).get("misses", 0) for r in results)
+    benchmark.extra_info["signal_cache_hits"] = sum((r.signal_cache or {}).get("hits", 0) for r in results)
+    benchmark.extra_info["signal_cache_misses"] = sum((r.signal_cache or {}).get("misses", 0) for r in results)
     return results
 
 
@@ -107,5 +107,5 @@ def test_ray_2_workers(benchmark, matrix, monkeypatch):
 @pytest.mark.benchmark(group="matrix")
 def test_local_warm_cache(benchmark, matrix, monkeypatch):
     results = _run(benchmark, matrix, matrix[1], "warm", monkeypatch, warm=True)
-    tri_info = [r for r in results if r["detector"] == "tri-info" and r["status"] == "ok"]
-    assert tri_info and all(r["signal_cache"]["misses"] == 0 for r in tri_info)
+    tri_info = [r for r in results if r.detector == "tri-info" and r.ok]
+    assert tri_info and all(r.signal_cache["misses"] == 0 for r in tri_info)

@@ -35,7 +35,7 @@ def _user_errors_exit_2(command: _Command) -> _Command:
         try:
             return command(*args, **kwargs)
         except USER_ERRORS as error:
-            console.print(f"[red]error:[/red] {escape(str(error))}")
+            console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
             raise typer.Exit(2) from None
 
     return handled  # type: ignore[return-value]
@@ -346,6 +346,9 @@ def run_command(
     rerun: Annotated[Optional[list[str]], typer.Option(
         help="Run this detector's finished cells again (an id or a variant label; repeatable; 'all' for every "
              "cell). Cells of changed plugin code rerun without it.")] = None,
+    cell_timeout: Annotated[Optional[float], typer.Option(
+        help="Seconds a cell may run before it is cancelled and recorded as an error (ray executor only; "
+             "default: no limit).")] = None,
 ) -> None:
     """Run every unfinished cell of a protocol matrix: protocol x detector x parameters x seed.
 
@@ -354,6 +357,7 @@ def run_command(
     """
     from harness.protocols import EXECUTORS, MatrixError, load_matrix, run_matrix
     from harness.report.terminal import cells_table, first_errors
+    from harness.results import CellResult, Status
 
     parsed = load_matrix(matrix)
     if executor not in EXECUTORS:
@@ -361,22 +365,22 @@ def run_command(
     with _bar() as bar:
         task = bar.add_task("cells", total=None)
 
-        ran: list[dict] = []
+        ran: list[CellResult] = []
 
-        def report(done: int, total: int, result: dict) -> None:
+        def report(done: int, total: int, result: CellResult) -> None:
             ran.append(result)
             bar.update(task, completed=done, total=total,
-                       description=escape(f"{result['protocol']} / {result['detector']} / seed {result['seed']}: "
-                                          f"{result['status']}"))
+                       description=escape(f"{result.protocol} / {result.detector} / seed {result.seed}: "
+                                          f"{result.status.value}"))
 
         summary = run_matrix(parsed, out, executor=executor, workers=workers, address=address, rerun=rerun or (),
-                             progress=report)
+                             cell_timeout_s=cell_timeout, progress=report)
     if ran:
         console.print(cells_table(ran))
     console.print(f"{summary.total} cells: {summary.skipped} already finished, ran "
                   f"{sum(summary.counts.values())} ({', '.join(f'{n} {s}' for s, n in sorted(summary.counts.items()))})"
                   f" in {summary.wall_s:.1f} s -> {out}")
-    errored = [result for result in ran if result["status"] == "error"]
+    errored = [result for result in ran if result.status == Status.ERROR]
     if errored:
         console.print(escape(first_errors(errored, out)), style="red")
         raise typer.Exit(code=1)

@@ -77,6 +77,14 @@ params = {{ epochs = 30 }}
 
 [[detectors]]
 id = "fail-detect"
+
+# The ceiling (privileged state, not deployable) and the floor (no information) of every protocol.
+[[detectors]]
+id = "oracle"
+params = {{ epochs = 30 }}
+
+[[detectors]]
+id = "chance"
 """
 
 #: ``stage(name, done, total)``: called as each stage advances (total None while unknown).

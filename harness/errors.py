@@ -12,14 +12,19 @@ from harness.data.errors import (
 )
 
 __all__ = [
-    "ConfigurationError", "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError", "MonitorUnavailableError",
-    "NotApplicableError", "NotFittedError", "PluginUnavailableError", "RolloutValidationError", "StoreError", "UnknownPluginError",
+    "ConfigurationError", "DuplicatePluginError", "FailbenchDataError", "FailbenchError", "MissingFieldError",
+    "MonitorUnavailableError", "NotApplicableError", "NotFittedError", "PluginUnavailableError",
+    "RolloutValidationError", "RunDirectoryError", "StoreError", "UnknownPluginError",
 ]
 
 
 class ConfigurationError(FailbenchError, ValueError):
     """An argument or setting outside its domain (a count below 1, an unknown executor), or a request that
     contradicts what is already on disk (a collection whose options differ from its store's episodes)."""
+
+
+class RunDirectoryError(FailbenchError, ValueError):
+    """A folder that is not a finished or partial ``failbench run`` directory, or a damaged file in one."""
 
 
 class UnknownPluginError(FailbenchError, KeyError):

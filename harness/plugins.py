@@ -47,6 +47,10 @@ hookspec = pluggy.HookspecMarker(PROJECT_NAME)
 hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
 
 
+#: The roles of a reference detector (``PluginSpec.reference``): the protocol's ceiling and its floor.
+REFERENCE_ROLES = ("ceiling", "floor")
+
+
 @dataclass(frozen=True)
 class PluginSpec:
     """What a plugin offers under one id.
@@ -80,6 +84,11 @@ class PluginSpec:
         code: for a detector, the modules or packages whose source its scores depend on (default: the
             package of ``target``). Their hash is part of every cell's key, so edited code never reuses
             the results of the old code (see :mod:`harness.provenance`).
+        reference: for a detector that frames the others rather than competes with them, its role
+            (:data:`REFERENCE_ROLES`): ``"ceiling"`` (what the data allow, e.g. a detector on privileged
+            state that no deployed robot has) or ``"floor"`` (no information). The report measures every
+            other detector's AUC as the share of the ceiling-over-floor gap it closes, and leaderboards
+            list references after the detectors they rank.
     """
 
     id: str
@@ -93,6 +102,7 @@ class PluginSpec:
     floor_match: tuple[str, ...] = ()
     ood_params: dict[str, Any] = field(default_factory=dict)
     trainer: str | Callable[..., Any] | None = None
+    reference: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id or self.id != self.id.strip():
@@ -105,6 +115,9 @@ class PluginSpec:
         object.__setattr__(self, "floor_match", tuple(self.floor_match))
         if isinstance(self.trainer, str) and ":" not in self.trainer:
             raise ValueError(f"plugin {self.id!r}: trainer must look like 'module:function', got {self.trainer!r}")
+        if self.reference is not None and self.reference not in REFERENCE_ROLES:
+            raise ValueError(f"plugin {self.id!r}: reference must be one of {REFERENCE_ROLES} or None, got "
+                             f"{self.reference!r}")
 
 
 @hookspec

@@ -1,33 +1,38 @@
-"""The run directory of ``failbench run``: its layout, written and read through this one module.
+"""The run directory of ``failbench run``: its layout, and the one place its files are written and read.
 
 Layout::
 
-    RUN_DIR/matrix.json                 the validated matrix, its hash, versions, store fingerprints, and
-                                        the plugin provenance (distribution, version, code hash) per detector
-    RUN_DIR/cells/<key>/result.json     status, metrics per α (and native rules), sizes, timings, versions,
-                                        provenance (the plugin's and failbench's code the key was made from)
-    RUN_DIR/cells/<key>/scores.parquet  episode_id, label, per-step test scores
-    RUN_DIR/summary.json                counts by status and the wall time of the last run
+    RUN_DIR/matrix.json                 RunManifest: the validated matrix, its hash, versions, store
+                                        fingerprints, and the plugin provenance per detector
+    RUN_DIR/cells/<key>/result.json     CellResult: status, metrics per α (and native rules), sizes, timings,
+                                        versions, provenance (the plugin's and failbench's code the key was
+                                        made from)
+    RUN_DIR/cells/<key>/scores.parquet  one row per test rollout (:data:`SCORES_COLUMNS`)
+    RUN_DIR/summary.json                RunSummary: counts by status and the wall time of the last run
 
-The runner writes these files atomically, so a file that does not parse was damaged from outside; readers
-refuse it with a :class:`RunDirectoryError` naming the file and how to recover, never a bare JSON traceback
-and never by skipping it.
-
-**The cell result** (``result.json``, schema version :data:`RESULT_SCHEMA_VERSION`): :data:`RESULT_FIELDS`
-names every key, what it holds and for which :class:`Status` it is present; :func:`read_results` checks each
-file against it (a missing key, an unknown status, a newer schema version are errors naming the file), so
-leaderboard tooling and notebooks can code against these keys.
+The records and the cell result's schema are :mod:`harness.results`. Files are written atomically, so a file
+that does not parse was damaged from outside; readers refuse it with a :class:`RunDirectoryError` naming the
+file and how to recover, never a bare JSON traceback and never by skipping it.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from harness.errors import FailbenchError
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from harness.atomic import atomic_directory, atomic_write_text
+from harness.errors import RunDirectoryError
+from harness.results import CellResult, RunManifest, RunResult, RunSummary
+
+__all__ = ["CELLS_DIR", "MATRIX_FILE", "RESULT_FILE", "SCORES_COLUMNS", "SCORES_FILE", "SUMMARY_FILE",
+           "RunDirectoryError", "cell_dir", "read_json", "read_manifest", "read_results", "read_run", "scores_path",
+           "write_cell", "write_manifest", "write_summary"]
 
 MATRIX_FILE = "matrix.json"
 SUMMARY_FILE = "summary.json"
@@ -35,88 +40,14 @@ CELLS_DIR = "cells"
 RESULT_FILE = "result.json"
 SCORES_FILE = "scores.parquet"
 
-
-RESULT_SCHEMA_VERSION = 1
-
-
-class RunDirectoryError(FailbenchError, ValueError):
-    """A folder that is not a finished or partial ``failbench run`` directory, or a damaged file in one."""
-
-
-class Status(StrEnum):
-    """A cell's outcome: metrics computed, the detector does not apply (the reason says why), or a failure
-    (kept with its traceback and retried by the next run)."""
-
-    OK = "ok"
-    NOT_APPLICABLE = "n/a"
-    ERROR = "error"
-
-
-_ALL, _OK, _NOT_OK = frozenset(Status), frozenset({Status.OK}), frozenset({Status.NOT_APPLICABLE, Status.ERROR})
-#: Every key of a cell's ``result.json``: (what it holds, the statuses whose results always carry it). Keys with
-#: no status are optional (present where they apply).
-RESULT_FIELDS: dict[str, tuple[str, frozenset[Status]]] = {
-    "schema_version": ("this layout's version (RESULT_SCHEMA_VERSION)", _ALL),
-    "cell": ("the content key: configuration, episodes and code", _ALL),
-    "status": ("ok, n/a or error (Status)", _ALL),
-    "protocol": ("the protocol's name in the matrix", _ALL),
-    "protocol_label": ("the protocol's name with its kind, as tables show it", _ALL),
-    "kind": ("the protocol kind (harness.protocols.splits.KINDS)", _ALL),
-    "ood": ("whether the protocol is out of distribution (every kind but in-domain)", _ALL),
-    "detector": ("the detector's label (its id, plus swept values)", _ALL),
-    "detector_id": ("the registered detector id", _ALL),
-    "params": ("the parameters the matrix set, with the plugin's ood_params filled in", _ALL),
-    "seed": ("the split and fit seed", _ALL),
-    "alphas": ("the matrix's α", _ALL),
-    "versions": ("failbench, python, numpy, torch, scikit-learn and numba versions", _ALL),
-    "provenance": ("the plugin's distribution, version and code hash, and failbench's core code hash", _ALL),
-    "floor": ("the id of the detector's declared sanity floor, or null", _ALL),
-    "floor_match": ("the parameters a floor cell must share with this one", frozenset()),
-    "summary": ("the plugin's one-line summary", _ALL),
-    "reason": ("why the cell is n/a, or the error", _NOT_OK),
-    "stage": ("the stage that raised (harness.protocols.cells.STAGES)", _NOT_OK),
-    "traceback": ("the error's traceback", frozenset({Status.ERROR})),
-    "sizes": ("train, calibration and test sizes, their successes, successes moved to calibration", _OK),
-    "resolved_params": ("every parameter of the built detector", _OK),
-    "timings": ("fit_s, score_s, score_per_step_us, monitor_step_us (null without a streaming monitor)", _OK),
-    "fit_notes": ("facts about the fit the detector reports", _OK),
-    "first_scored_step": ("the earliest step with a score on the test set (NaN before it)", _OK),
-    "metrics": ("per α: AUC (max-pooled, per-step), TPR, TNR, BA, BA versus progress, calibration check, ... "
-                "under the band rule", _OK),
-    "metrics_pointwise": ("the same under the paper's pointwise rule", _OK),
-    "alphas_na": ("α the calibration successes cannot support under the band rule, with why", _OK),
-    "alphas_na_pointwise": ("the same under the pointwise rule", _OK),
-    "thresholds": ("per α, the band rule's fitted threshold", _OK),
-    "signal_cache": ("hits and misses in the windowed-signal cache", _OK),
-    "native": ("per α, metrics under the detector's native alarm rule", frozenset()),
-    "native_alphas_na": ("α the native rule cannot calibrate, with why", frozenset()),
-    "signal_names": ("the detector's per-step signals, for those that declare signals", frozenset()),
-}
-
-
-def check_result(result: Any, path: Path) -> dict[str, Any]:
-    """``result`` if it follows the schema; else :class:`RunDirectoryError` naming the file and the key.
-
-    A result written before the schema was versioned counts as version 1; one of a newer version than this
-    failbench reads is refused.
-    """
-    if not isinstance(result, dict):
-        raise RunDirectoryError(f"{path}: a cell result must be a JSON object, got {type(result).__name__}")
-    version = result.get("schema_version", 1)
-    if not isinstance(version, int) or version > RESULT_SCHEMA_VERSION:
-        raise RunDirectoryError(f"{path}: result schema version {version!r} is newer than this failbench reads "
-                                f"({RESULT_SCHEMA_VERSION}); upgrade failbench")
-    try:
-        status = Status(result.get("status"))
-    except ValueError:
-        raise RunDirectoryError(f"{path}: status {result.get('status')!r} is none of "
-                                f"{[s.value for s in Status]}") from None
-    missing = [key for key, (_, statuses) in RESULT_FIELDS.items()
-               if status in statuses and key not in result and key != "schema_version"]
-    if missing:
-        raise RunDirectoryError(f"{path}: a cell result with status {status.value!r} lacks {missing}; delete "
-                                f"{path.parent} to run that cell again")
-    return result
+#: The columns of a cell's ``scores.parquet``, one row per test rollout: its id and label, the per-step score
+#: curve, its length and the steps the metrics read (after the cut to the task's shortest episode), the
+#: injected mode and onset, the first alarm at the first calibrated α under the headline rule, and for
+#: detectors that declare them the diagnosed mode and the normalised signals (T, m).
+SCORES_COLUMNS = {"episode_id": pa.string(), "label": pa.int8(), "scores": pa.list_(pa.float64()),
+                  "length": pa.int32(), "scored_length": pa.int32(), "failure_mode": pa.string(),
+                  "failure_onset": pa.int32(), "alarm_step": pa.int32(), "diagnosed_mode": pa.string(),
+                  "signals": pa.list_(pa.list_(pa.float32()))}
 
 
 def cell_dir(run_dir: str | os.PathLike[str], key: str) -> Path:
@@ -129,6 +60,32 @@ def scores_path(run_dir: str | os.PathLike[str], key: str) -> Path:
     return cell_dir(run_dir, key) / SCORES_FILE
 
 
+def write_cell(run_dir: str | os.PathLike[str], result: CellResult, columns: dict[str, list[Any]]) -> None:
+    """A cell's folder, atomically: its ``result.json`` and, when it scored, its ``scores.parquet``."""
+    with atomic_directory(cell_dir(run_dir, result.cell)) as staging:
+        (staging / RESULT_FILE).write_text(json.dumps(result.to_json(), indent=1, default=float))
+        if columns:
+            pq.write_table(_scores_table(columns), staging / SCORES_FILE)
+
+
+def _scores_table(columns: dict[str, list[Any]]) -> pa.Table:
+    values = {**columns, "scores": [np.asarray(curve, dtype=np.float64).tolist() for curve in columns["scores"]],
+              "signals": [None if s is None else np.asarray(s, dtype=np.float32).tolist() for s in columns["signals"]]}
+    return pa.table({name: pa.array(values[name], kind) for name, kind in SCORES_COLUMNS.items()})
+
+
+def write_manifest(run_dir: str | os.PathLike[str], manifest: RunManifest) -> None:
+    _write_json(Path(run_dir) / MATRIX_FILE, manifest.to_json())
+
+
+def write_summary(run_dir: str | os.PathLike[str], summary: RunSummary) -> None:
+    _write_json(Path(run_dir) / SUMMARY_FILE, summary.to_json())
+
+
+def _write_json(path: Path, data: Any) -> None:
+    atomic_write_text(path, json.dumps(data, indent=1, default=str))
+
+
 def read_json(path: Path) -> Any:
     """A run file's JSON; an empty, truncated or non-JSON file raises :class:`RunDirectoryError` naming it."""
     try:
@@ -139,15 +96,20 @@ def read_json(path: Path) -> Any:
         raise RunDirectoryError(f"{path}: unreadable run file ({error}); {hint}") from None
 
 
-def read_results(run_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """Every cell result in the run directory, in key order, each checked against :data:`RESULT_FIELDS`."""
-    return [check_result(read_json(path), path)
+def read_results(run_dir: str | os.PathLike[str]) -> list[CellResult]:
+    """Every cell result in the run directory, in key order, each checked against the schema."""
+    return [CellResult.from_json(read_json(path), path)
             for path in sorted(Path(run_dir).glob(f"{CELLS_DIR}/*/{RESULT_FILE}"))]
 
 
-def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
+def read_manifest(run_dir: str | os.PathLike[str]) -> RunManifest:
     """The run's ``matrix.json``; a folder without one is not a run directory."""
     path = Path(run_dir) / MATRIX_FILE
     if not path.exists():
         raise RunDirectoryError(f"{run_dir}: no {MATRIX_FILE}; is this the --out folder of `failbench run`?")
-    return read_json(path)
+    return RunManifest.from_json(read_json(path), path)
+
+
+def read_run(run_dir: str | os.PathLike[str]) -> RunResult:
+    """The whole run directory: its manifest and every cell result, whatever its status."""
+    return RunResult(Path(run_dir), read_manifest(run_dir), read_results(run_dir))

@@ -9,7 +9,9 @@ failure carries the requested ``effects``:
 * ``"latent"``: the latent moves likewise (the latent is otherwise its own random walk);
 * ``"inconsistent"``: each call's sampled chunks shift by a fresh offset (temporal inconsistency);
 * ``"spread"``: the sampled chunks spread out (uncertainty) but stay consistent;
-* ``"wide"``: the sampled chunks are spread out from the first step on, so consecutive calls never disagree.
+* ``"wide"``: the sampled chunks are spread out from the first step on, so consecutive calls never disagree;
+* ``"privileged"``: the privileged state ``obs_state`` (otherwise its own random walk) moves to a region no
+  success visits, as a misplaced object would: what only the oracle reads.
 
 With no effects, failures are drawn exactly like successes: a detector can only be at chance.
 """
@@ -22,7 +24,7 @@ import numpy as np
 
 from harness.data import Rollout, RolloutSet
 
-EFFECTS = ("actions", "state", "latent", "inconsistent", "spread", "wide")
+EFFECTS = ("actions", "state", "latent", "inconsistent", "spread", "wide", "privileged")
 
 
 def _walk(rng: np.random.Generator, steps: int, dim: int, scale: float = 0.1) -> np.ndarray:
@@ -61,9 +63,12 @@ def make_case(effects: Sequence[str] = (), *, n: int = 80, seed: int = 0, length
             after & ("inconsistent" in active))[:, None, None, None]
         noise[:, 0, :exec_horizon] = 0.0
         sampled = np.repeat(future[:, None] + noise + offsets, exec_horizon, axis=0)[:length]
+        obs_state = np.tanh(_walk(rng, length, 6)) + rng.normal(scale=0.05, size=(length, 6))
+        if "privileged" in active:
+            obs_state[onset:] += 2.0
         rollouts.append(Rollout(
             episode_id=f"{policy}-{seed}-{index:03d}", policy=policy, env="case:task", task="task", domain="sim/case",
             seed=index, success=not failed, actions=actions, state_emb=state_emb, action_emb=action_emb,
-            latent=latent, sampled_chunks=sampled, exec_horizon=exec_horizon,
+            latent=latent, sampled_chunks=sampled, obs_state=obs_state, exec_horizon=exec_horizon,
             failure_onset=onset if failed else None))
     return RolloutSet(rollouts)

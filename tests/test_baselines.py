@@ -29,6 +29,7 @@ CASES = {
     "knn": (GRU, ("actions",), ()),
     "cos": (GRU, ("actions",), ()),
     "grad": (GRU, ("actions",), ()),
+    "oracle": (GRU, ("privileged",), ("state", "actions")),
 }
 CONFORMANCE = {name: {**params, "epochs": 3} if "epochs" in params else params for name, (params, _, _) in CASES.items()}
 
@@ -40,8 +41,8 @@ DECLARED = {"safe-mlp": ({"streaming"}, "both"), "safe-lstm": ({"streaming"}, "b
             "stac-single": ({"streaming", "native_calibration"}, "any"),
             "gru-stac": (GRU_PIPELINE, "both"), "fiper-ace": (GRU_PIPELINE, "both"),
             "fiper": ({"native_calibration"}, "successes"), "fail-detect": ({"streaming"}, "successes"),
-            "fail-detect-rnd": ({"streaming"}, "successes"), **{name: (GRU_PIPELINE, "both")
-                                                               for name in ("var", "knn", "cos", "grad")}}
+            "fail-detect-rnd": ({"streaming"}, "successes"), "oracle": ({"persistence"}, "both"),
+            **{name: (GRU_PIPELINE, "both") for name in ("var", "knn", "cos", "grad")}}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -68,6 +69,25 @@ def test_baseline_detects_failures_in_its_own_signal(name):
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_baseline_is_near_chance_without_its_signal(name):
     assert 0.3 <= _auc(name, CASES[name][2]) <= 0.7
+
+
+def test_chance_is_at_chance_whatever_the_failures_show_and_fixed_per_episode():
+    every_effect = make_case(("actions", "state", "latent", "spread", "privileged"), seed=1, n=200)
+    detector = make_detector("chance")
+    assert detector.capabilities.offered() == ["persistence"] and detector.capabilities.fit_outcomes == "any"
+    assert len(check_detector(detector)) == 9 + 1
+    scores = detector.fit(make_case(seed=0).successes(), seed=3).score(every_effect)
+    assert 0.4 <= auc_max_pooled(scores, every_effect.labels()) <= 0.6
+    alone = detector.score(RolloutSet(list(every_effect)[5:6]))[0]
+    assert np.array_equal(alone, scores[5]) and ((0 <= alone) & (alone < 1)).all()
+    assert not np.array_equal(make_detector("chance").fit(every_effect, seed=4).score(every_effect)[5], alone)
+
+
+def test_the_oracle_is_bound_to_its_state_dimensions():
+    oracle = make_detector("oracle", **CONFORMANCE["oracle"]).fit(make_case(seed=0), seed=0)
+    narrower = _without(make_case(seed=1), obs_state=np.zeros((60, 4)))
+    with pytest.raises(NotApplicableError, match="obs_state dims 6 vs 4"):
+        oracle.score(narrower)
 
 
 # -- n/a paths ------------------------------------------------------------------------------------

@@ -129,7 +129,7 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     assert "tri-info" in (out / "leaderboard" / "README.md").read_text()
     second = _script("demo", "--out", str(out), timeout=1200)
     assert second.returncode == 0, second.stdout + second.stderr
-    assert second.stdout.count(" 0 written now") == 3 and "8 already finished" in second.stdout
+    assert second.stdout.count(" 0 written now") == 3 and "12 already finished" in second.stdout
 
     walked = _plugin_walkthrough(out, tmp_path / "fresh")
     assert walked.returncode == 0, walked.stdout + walked.stderr

@@ -18,8 +18,8 @@ from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.diagnosis import MODES
 from harness.protocols import MatrixError, Protocol, expand, load_matrix, load_results, run_matrix
-from harness.report.frame import read_run
-from harness.rundir import RESULT_FIELDS, RunDirectoryError
+from harness.results import Status
+from harness.rundir import RunDirectoryError, read_run
 
 MATRIX = """
 name = "tiny"
@@ -142,22 +142,22 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
     out = tmp_path / "run"
     summary = run_matrix(matrix, out)
     assert summary.total == 24 and summary.skipped == 0 and summary.counts.get("error", 0) == 0
-    results = {(r["protocol"], r["detector"], r["seed"]): r for r in load_results(out)}
+    results = {r.slot: r for r in load_results(out)}
     assert len(results) == 24
     ok = results[("id-a", "var[window=10]", 0)]
-    assert ok["status"] == "ok" and set(ok["metrics"]) == {"0.2", "0.3"} and 0 <= ok["metrics"]["0.2"]["auc"] <= 1
+    assert ok.status == Status.OK and set(ok.metrics) == {"0.2", "0.3"} and 0 <= ok.metrics["0.2"]["auc"] <= 1
     # the band at α = 0.2 needs 6 calibration successes: two move over from the training set
-    assert ok["params"]["window"] == 10 and ok["sizes"] == {"train": 22, "calibration": 10, "test": 8,
-                                                            "calibration_successes": 6, "test_successes": 4,
-                                                            "moved_to_calibration": 2}
-    assert ok["first_scored_step"] == 9 and set(ok["metrics_pointwise"]) == {"0.2", "0.3"}
-    assert ok["metrics"]["0.2"]["calibration"]["successes"] == 4
-    assert results[("a-to-b", "var[window=10]", 0)]["params"]["hidden_size"] == 8  # matrix wins over OOD defaults
-    assert set(results[("id-a", "stac", 1)]["native"]) == {"0.2", "0.3"}
+    assert ok.params["window"] == 10 and ok.sizes == {"train": 22, "calibration": 10, "test": 8,
+                                                      "calibration_successes": 6, "test_successes": 4,
+                                                      "moved_to_calibration": 2}
+    assert ok.first_scored_step == 9 and set(ok.metrics_pointwise) == {"0.2", "0.3"}
+    assert ok.metrics["0.2"]["calibration"]["successes"] == 4
+    assert results[("a-to-b", "var[window=10]", 0)].params["hidden_size"] == 8  # matrix wins over OOD defaults
+    assert set(results[("id-a", "stac", 1)].native) == {"0.2", "0.3"}
     na = results[("a-to-b", "fail-detect", 0)]
-    assert na["status"] == "n/a" and "state_emb dims 12 vs 6" in na["reason"]
-    assert results[("ms-to-pb", "stac", 0)]["protocol_label"] == "ms-to-pb (sim-to-sim, cross-simulator)"
-    scores = pd.read_parquet(out / "cells" / ok["cell"] / "scores.parquet")
+    assert na.status == Status.NOT_APPLICABLE and "state_emb dims 12 vs 6" in na.reason and na.metrics is None
+    assert results[("ms-to-pb", "stac", 0)].protocol_label == "ms-to-pb (sim-to-sim, cross-simulator)"
+    scores = pd.read_parquet(out / "cells" / ok.cell / "scores.parquet")
     assert len(scores) == 8 and set(scores["label"]) <= {0, 1} and all(len(s) >= 30 for s in scores["scores"])
     assert scores["diagnosed_mode"].isna().all()  # var's signal is not one the mode rules read
     assert (scores["failure_mode"].notna() == (scores["label"] == 1)).all()
@@ -165,13 +165,13 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
     again = run_matrix(matrix, out)
     assert again.skipped == 24 and sum(again.counts.values()) == 0
 
-    stale = out / "cells" / ok["cell"]
+    stale = out / "cells" / ok.cell
     result = json.loads((stale / "result.json").read_text())
     (stale / "result.json").write_text(json.dumps({**result, "status": "error", "reason": "RuntimeError: boom",
                                                    "stage": "fit", "traceback": "..."}))
     rerun = run_matrix(matrix, out)
     assert rerun.skipped == 23 and rerun.counts == {"ok": 1}
-    assert json.loads((stale / "result.json").read_text())["metrics"] == ok["metrics"]
+    assert json.loads((stale / "result.json").read_text())["metrics"] == ok.metrics
 
     (stale / "result.json").write_text("")  # damaged from outside: named, with the way back, never skipped
     named = re.escape(f"{stale / 'result.json'}: unreadable run file")
@@ -182,7 +182,8 @@ def test_run_records_metrics_na_and_resumes(workspace, tmp_path):
     for broken, problem in (({**result, "status": "done"}, r"status 'done' is none of \['ok', 'n/a', 'error'\]"),
                             ({**result, "schema_version": 99}, "result schema version 99 is newer"),
                             ({k: v for k, v in result.items() if k != "metrics"},
-                             r"a cell result with status 'ok' lacks \['metrics'\]")):
+                             r"a cell result with status 'ok' lacks \['metrics'\]"),
+                            ({**result, "metrix": {}}, r"unknown key\(s\) \['metrix'\] in a schema-1 cell result")):
         (stale / "result.json").write_text(json.dumps(broken))  # every result is checked against the schema
         with pytest.raises(RunDirectoryError, match=re.escape(str(stale / "result.json")) + ": " + problem):
             read_run(out)
@@ -197,7 +198,7 @@ def ray_cluster():
 
 
 def _metrics(out):
-    return {r["cell"]: (r["status"], r.get("metrics"), r.get("native")) for r in load_results(out)}
+    return {r.cell: (r.status, r.metrics, r.native) for r in load_results(out)}
 
 
 def _small_matrix(workspace, tmp_path):
@@ -274,12 +275,12 @@ def test_rerun_hits_the_signal_cache(workspace, tmp_path, monkeypatch):
     run_matrix(matrix, tmp_path / "first")
     run_matrix(matrix, tmp_path / "second")
     (first,), (second,) = load_results(tmp_path / "first"), load_results(tmp_path / "second")
-    lookups = first["signal_cache"]["hits"] + first["signal_cache"]["misses"]
-    assert first["signal_cache"]["misses"] >= first["sizes"]["train"]  # every training rollout computed once
-    assert second["signal_cache"] == {"hits": lookups, "misses": 0}
-    assert second["metrics"] == first["metrics"]
-    table = pd.read_parquet(tmp_path / "first" / "cells" / first["cell"] / "scores.parquet")
-    assert table["diagnosed_mode"].isin(MODES).all() and len(table) == first["sizes"]["test"]
+    lookups = first.signal_cache["hits"] + first.signal_cache["misses"]
+    assert first.signal_cache["misses"] >= first.sizes["train"]  # every training rollout computed once
+    assert second.signal_cache == {"hits": lookups, "misses": 0}
+    assert second.metrics == first.metrics
+    table = pd.read_parquet(tmp_path / "first" / "cells" / first.cell / "scores.parquet")
+    assert table["diagnosed_mode"].isin(MODES).all() and len(table) == first.sizes["test"]
     fired = table["alarm_step"].notna()
     assert (table.loc[fired, "alarm_step"] < table.loc[fired, "length"]).all()
 
@@ -295,7 +296,7 @@ def test_a_single_class_test_set_is_not_applicable(workspace, tmp_path):
                               'id = "var"\nparams = { hidden_size = 8, epochs = 1 }')
     summary = run_matrix(matrix, tmp_path / "run")
     (result,) = load_results(tmp_path / "run")
-    assert summary.counts == {"n/a": 1} and "holds only failures" in result["reason"] and result["stage"] == "split"
+    assert summary.counts == {"n/a": 1} and "holds only failures" in result.reason and result.stage == "split"
 
 
 def test_a_training_set_without_an_outcome_fit_needs_is_na(workspace, tmp_path):
@@ -309,12 +310,12 @@ def test_a_training_set_without_an_outcome_fit_needs_is_na(workspace, tmp_path):
         out = tmp_path / status.replace("/", "")
         run_matrix(matrix, out)
         (result,) = load_results(out)
-        assert result["status"] == status, result.get("reason")
-        assert set(result) <= set(RESULT_FIELDS), set(result) - set(RESULT_FIELDS)  # the schema names every key
-    assert result["sizes"]["train"] > 0
+        assert result.status == status, result.reason
+    assert result.sizes["train"] > 0
     (refused,) = load_results(tmp_path / "na")
-    assert refused["stage"] == "fit" and refused["reason"] == (f"n/a: var trains on successes and failures, and the training set holds only "
-                                 f"successes ({refused['sizes']['train']} episodes)")
+    assert refused.stage == "fit" and refused.reason == ("n/a: var trains on successes and failures, and the training "
+                                                         f"set holds only successes ({refused.sizes['train']} "
+                                                         "episodes)")
 
 
 def test_each_stage_of_a_cell_runs_alone(workspace, tmp_path):
@@ -324,6 +325,7 @@ def test_each_stage_of_a_cell_runs_alone(workspace, tmp_path):
         calibrate_stage,
         evaluate_stage,
         fit_stage,
+        new_result,
         score_stage,
         split_stage,
     )
@@ -332,17 +334,18 @@ def test_each_stage_of_a_cell_runs_alone(workspace, tmp_path):
     matrix = _one_cell_matrix(workspace, tmp_path, 'name = "id-a"\nkind = "in-domain"',
                               'id = "var"\nparams = { window = 10, hidden_size = 8, epochs = 1 }')
     (cell,) = expand(matrix)
-    run = CellRun(cell, RolloutStore(workspace / "store").read(), dict(cell.params), {})
+    run = CellRun(cell, RolloutStore(workspace / "store").read(), dict(cell.params),
+                  new_result(cell, "key", None, "id-a"))
     split_stage(run)
-    assert run.result["sizes"]["test"] == len(run.split.test) and run.detector is None
+    assert run.result.sizes["test"] == len(run.split.test) and run.detector is None
     fit_stage(run)
-    assert run.detector.is_fitted() and run.result["timings"]["fit_s"] > 0
+    assert run.detector.is_fitted() and run.result.timings["fit_s"] > 0
     score_stage(run)
-    assert len(run.cut_test) == len(run.split.test) and run.result["first_scored_step"] == 9  # W = 10
+    assert len(run.cut_test) == len(run.split.test) and run.result.first_scored_step == 9  # W = 10
     calibrate_stage(run)
     assert set(run.thresholds) == {"band", "pointwise"} and list(run.thresholds["band"]) == [0.2]
     evaluate_stage(run)
-    assert 0 <= run.result["metrics"]["0.2"]["auc"] <= 1 and len(run.columns["alarm_step"]) == len(run.split.test)
+    assert 0 <= run.result.metrics["0.2"]["auc"] <= 1 and len(run.columns["alarm_step"]) == len(run.split.test)
 
 
 def _children(pid: int) -> list[int]:

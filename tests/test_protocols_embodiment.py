@@ -73,10 +73,10 @@ def test_cross_embodiment_splits_test_on_the_other_robot(workspace):
 def test_the_matrix_runs_both_directions_and_bound_detectors_report_na(workspace, tmp_path):
     summary = run_matrix(load_matrix(workspace / "matrix.toml"), tmp_path / "run")
     assert summary.total == 4 and summary.counts.get("error", 0) == 0
-    results = {(r["protocol"], r["detector"]): r for r in load_results(tmp_path / "run")}
+    results = {(r.protocol, r.detector): r for r in load_results(tmp_path / "run")}
     for protocol, dims in (("panda-to-aloha", "32 vs 21"), ("aloha-to-panda", "21 vs 32")):
         bound = results[(protocol, "fail-detect")]
-        assert bound["status"] == "n/a" and bound["kind"] == "cross-embodiment"
-        assert f"state_emb dims {dims}" in bound["reason"] and "bound to the embedding space" in bound["reason"]
+        assert bound.status == "n/a" and bound.kind == "cross-embodiment"
+        assert f"state_emb dims {dims}" in bound.reason and "bound to the embedding space" in bound.reason
         free = results[(protocol, "stac")]
-        assert free["status"] == "ok" and 0 <= free["metrics"]["0.2"]["auc"] <= 1
+        assert free.ok and 0 <= free.metrics["0.2"]["auc"] <= 1

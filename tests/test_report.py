@@ -99,10 +99,10 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     assert {"ba_id-a.png", "ba_ms-to-pb-sim-to-sim-cross-simulator.png", "sensitivity_window.png",
             "correlation_main.png", "traces_main.png", "confusion_tri-info-window-10.png"} <= set(index["files"]["png"])
 
-    results = [r for r in load_results(run) if r["status"] == "ok"]
+    results = [r for r in load_results(run) if r.ok]
     auc = report.tables["auc"].set_index(["detector", "protocol_label"])
-    expected = pd.DataFrame([{"detector": r["detector"], "protocol_label": r["protocol_label"],
-                              "auc": r["metrics"]["0.2"]["auc"]} for r in results])
+    expected = pd.DataFrame([{"detector": r.detector, "protocol_label": r.protocol_label,
+                              "auc": r.metrics["0.2"]["auc"]} for r in results])
     for (detector, protocol), group in expected.groupby(["detector", "protocol_label"]):
         assert auc.loc[(detector, protocol), "auc_mean"] == pytest.approx(group["auc"].mean())
         assert auc.loc[(detector, protocol), "n"] == 2
@@ -144,7 +144,7 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     nameable = confusion[confusion["failure_mode"] != "drop"]
     assert nameable.groupby("detector")["count"].sum().to_dict() == accuracy["n"].to_dict()
     lead = report.tables["lead_time"]
-    assert set(lead["detector"]) == {r["detector"] for r in results} and (lead["detected"].between(0, 1)).all()
+    assert set(lead["detector"]) == {r.detector for r in results} and (lead["detected"].between(0, 1)).all()
     correlation = pd.read_csv(tmp_path / "report" / "correlation_main.csv", index_col=0)
     assert correlation.shape == (8, 8) and np.allclose(np.diag(correlation.to_numpy()), 1.0)
 
@@ -209,10 +209,9 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
 
 
 def test_dashboard_and_gallery(run, tmp_path):
-    results = {r["detector"]: r for r in load_results(run) if r["status"] == "ok" and r["protocol"] == "id-a"
-               and r["seed"] == 0}
+    results = {r.detector: r for r in load_results(run) if r.ok and r.protocol == "id-a" and r.seed == 0}
     cell = results["tri-info[window=10]"]
-    rows = pd.read_parquet(run / "cells" / cell["cell"] / "scores.parquet")
+    rows = pd.read_parquet(run / "cells" / cell.cell / "scores.parquet")
     failed = rows[(rows["label"] == 1) & rows["failure_mode"].notna()].iloc[0]
     view = episode_view(run, failed["episode_id"], detector="tri-info[window=10]", protocol="id-a", seed=0)
     assert view.signal_names == ["h_a", "i_a_a1", "i_ss1_a"] and view.signals.shape == (failed["length"], 3)
@@ -325,3 +324,48 @@ def test_the_ba_axis_holds_every_curve_and_band():
     low = pd.DataFrame({"ba_mean": [0.12, 0.8], "ba_std": [0.05, 0.3]})  # a curve near 0.1, a band above 1
     bottom, top = ba_limits(low)
     assert bottom <= 0.07 and bottom >= 0.0 and top >= 1.1
+
+
+REFERENCE_MATRIX = """
+name = "references"
+seeds = [0, 1]
+alphas = [0.3]
+stores = { main = "store" }
+protocols = [{ name = "id", kind = "in-domain", store = "main" }]
+[[detectors]]
+id = "var"
+params = { window = 10, hidden_size = 8, epochs = 3 }
+[[detectors]]
+id = "oracle"
+params = { hidden_size = 16, epochs = 5 }
+[[detectors]]
+id = "chance"
+"""
+
+
+def test_every_detector_is_measured_against_the_ceiling_and_the_floor(tmp_path):
+    """oracle and chance frame var: the share of their gap var closes, per seed then averaged; both are listed
+    after the detectors a board ranks and get no share of their own."""
+    from harness.leaderboard.views import build_views
+    from harness.report import build_tables
+
+    from tests.baseline_cases import make_case
+
+    # failures show in the privileged state only, which the oracle reads and var does not
+    RolloutStore(tmp_path / "store", create=True).extend(make_case(("privileged",), n=80))
+    (tmp_path / "matrix.toml").write_text(REFERENCE_MATRIX)
+    run_matrix(load_matrix(tmp_path / "matrix.toml"), tmp_path / "run")
+    results = {(r.detector, r.seed): r for r in load_results(tmp_path / "run")}
+    assert results[("oracle", 0)].reference == "ceiling" and results[("chance", 1)].reference == "floor"
+    assert results[("var", 0)].reference is None
+    auc = {key: result.metrics["0.3"]["auc"] for key, result in results.items()}
+    assert all(auc[("oracle", s)] >= 0.9 > auc[("chance", s)] for s in (0, 1))  # a ceiling above the floor
+    shares = [(auc[("var", s)] - auc[("chance", s)]) / (auc[("oracle", s)] - auc[("chance", s)]) for s in (0, 1)]
+    report = build_tables(tmp_path / "run", read_stores=False)
+    (row,) = report.tables["headroom"].itertuples()
+    assert row.detector == "var" and row.n == 2 and row.closed == pytest.approx(np.mean(shares))
+    assert row.ceiling_auc == pytest.approx((auc[("oracle", 0)] + auc[("oracle", 1)]) / 2)
+    views = build_views(report, {})
+    assert list(views.auc().index) == ["var", *sorted(["oracle", "chance"], key=lambda d: -np.mean(
+        [auc[(d, 0)], auc[(d, 1)]]))]
+    assert list(views.headroom().index) == ["var"]

@@ -15,7 +15,9 @@ import pandas as pd
 
 from harness.info.metrics import TRIPLET
 from harness.report import build_tables
-from harness.report.frame import cells_frame, read_run
+from harness.report.frame import cells_frame
+from harness.results import CellResult
+from harness.rundir import read_results
 from harness.report.tables import one_row_per_cell
 
 
@@ -49,7 +51,7 @@ def window_sweep(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return wide
 
 
-def detectors_by_protocol_kind(results: list[dict]) -> pd.DataFrame:
+def detectors_by_protocol_kind(results: list[CellResult]) -> pd.DataFrame:
     """Each default detector's mean AUC per protocol kind and over all OOD cells, ranked by the latter."""
     cells = one_row_per_cell(cells_frame(results))
     default = cells[cells["detector"] == cells["detector_id"]]
@@ -61,7 +63,7 @@ def detectors_by_protocol_kind(results: list[dict]) -> pd.DataFrame:
 
 def main(run_dir: str) -> None:
     tables = build_tables(run_dir).tables
-    _, results = read_run(run_dir)
+    results = read_results(run_dir)
     sections = [
         ("Single metric: GRU against LogReg (AUC)", gru_against_logreg(tables)),
         ("Triplet against all eight (AUC)", triplet_against_all_eight(tables)),

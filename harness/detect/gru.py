@@ -126,10 +126,17 @@ class SignalGRU:
         self.patience = patience
         self.min_updates = min_updates
 
+    #: The hyperparameters, in ``__init__`` order.
+    PARAMS = ("hidden_size", "epochs", "batch_size", "learning_rate", "weight_decay", "dropout",
+              "validation_fraction", "patience", "min_updates")
+
+    @classmethod
+    def like(cls, owner: Any) -> SignalGRU:
+        """An unfitted GRU with the hyperparameters a detector holds under the same names (:data:`PARAMS`)."""
+        return cls(**{name: getattr(owner, name) for name in cls.PARAMS})
+
     def get_params(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in ("hidden_size", "epochs", "batch_size", "learning_rate",
-                                                       "weight_decay", "dropout", "validation_fraction", "patience",
-                                                       "min_updates")}
+        return {name: getattr(self, name) for name in self.PARAMS}
 
     def fit(self, sequences: Sequence[np.ndarray], labels: Sequence[int], *, seed: int = 0) -> Self:
         """Train on per-step ``sequences`` with trajectory ``labels`` (1 = failure)."""

@@ -124,12 +124,6 @@ class SignalFusionDetector(Detector):
         """Per-step signal extractor for ``source`` (None: the only one): ``reset()``, ``update(record) -> (m,)``."""
 
     # -- pipeline -------------------------------------------------------------------------------
-    def _gru(self) -> SignalGRU:
-        return SignalGRU(hidden_size=self.hidden_size, epochs=self.epochs, batch_size=self.batch_size,
-                         learning_rate=self.learning_rate, weight_decay=self.weight_decay, dropout=self.dropout,
-                         validation_fraction=self.validation_fraction, patience=self.patience,
-                         min_updates=self.min_updates)
-
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
         self._check_rollouts(train)
         train = train.load()
@@ -143,7 +137,7 @@ class SignalFusionDetector(Detector):
         :meth:`fit` ends here; on its own it lets a study of the GRU's training options (a copy of a fitted
         detector with other ``epochs`` or ``learning_rate``) reuse the signals instead of recomputing them.
         """
-        self.grus_ = {name: self._gru().fit([z[:, q] for z in normalised], labels, seed=seed + q)
+        self.grus_ = {name: SignalGRU.like(self).fit([z[:, q] for z in normalised], labels, seed=seed + q)
                       for q, name in enumerate(self.signal_names)}
         self.fusion_ = MeanFusion().fit(self.signal_names, self._probabilities(normalised))
         return self

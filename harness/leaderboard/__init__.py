@@ -71,9 +71,9 @@ def _write_board(run_dir: str | os.PathLike[str], out: Path, name: str, notes_te
                  today: dt.date | None) -> Views:
     report = write_report(run_dir, out / "report", store_figures=store_figures)
     header = {"name": name, "version": harness.__version__,
-              "config_hash": report.manifest.get("hash", ""), "date": (today or dt.date.today()).isoformat(),
-              "matrix": report.manifest["matrix"].get("name", ""), "stores": report.manifest.get("stores", {}),
-              "packages": report.manifest.get("versions", {}), "plugins": _plugins(report.tables["plugins"]),
+              "config_hash": report.manifest.hash, "date": (today or dt.date.today()).isoformat(),
+              "matrix": report.manifest.matrix.get("name", ""), "stores": report.manifest.stores,
+              "packages": report.manifest.versions, "plugins": _plugins(report.tables["plugins"]),
               "notes": notes_text}
     views = build_views(report, header)
     atomic_write_text(out / "README.md", views.markdown())

@@ -43,10 +43,25 @@ class Views:
 
     # -- the leaderboard tables ------------------------------------------------------------------
     def auc(self, detector: str | None = None, protocol: str | None = None) -> pd.DataFrame:
+        """Mean ± std AUC per detector and protocol: the detectors by mean AUC, then the references (the
+        ceiling and the floor), which are not ranked."""
         table = self.report.tables["auc"]
         wide = mean_std_pivot(table, "detector", "protocol_label", "auc")
         order = table.groupby("detector")["auc_mean"].mean().sort_values(ascending=False).index
+        references = set(table.loc[table["reference"].notna(), "detector"])
+        order = [d for d in order if d not in references] + [d for d in order if d in references]
         wide = wide.reindex([d for d in order if d in wide.index])
+        wide.columns.name, wide.index.name = None, "detector"
+        return _select(wide, detector, protocol)
+
+    def headroom(self, detector: str | None = None, protocol: str | None = None) -> pd.DataFrame:
+        """The share of the reference gap each detector closes, per protocol (empty without both references)."""
+        table = self.report.tables["headroom"]
+        if table.empty:
+            return pd.DataFrame(index=pd.Index([], name="detector"))
+        wide = table.pivot_table(index="detector", columns="protocol_label", values="closed")
+        order = table.groupby("detector")["closed"].mean().sort_values(ascending=False).index
+        wide = wide.reindex(order).round(2)
         wide.columns.name, wide.index.name = None, "detector"
         return _select(wide, detector, protocol)
 
@@ -105,7 +120,13 @@ class Views:
     def sections(self, detector: str | None = None, protocol: str | None = None) -> list[Section]:
         """Every table of a page: the whole leaderboard, or one detector's or one protocol's share of it."""
         sections = [Section("AUC (mean ± std over seeds)", self.auc(detector, protocol),
-                            "Max-pooled score AUC on the test rollouts; higher is better.")]
+                            "Max-pooled score AUC on the test rollouts; higher is better. Reference detectors "
+                            "(a ceiling on privileged state, a chance floor) are listed last and not ranked.")]
+        headroom = self.headroom(detector, protocol)
+        if not headroom.empty:
+            sections.append(Section("Share of the ceiling-over-chance gap closed", headroom,
+                                    "(AUC − floor AUC) / (ceiling AUC − floor AUC), mean over seeds: 1 matches the "
+                                    "ceiling (privileged state, not deployable), 0 is chance."))
         sections += self.balanced_accuracy("fcp", detector, protocol)
         sections.append(self.calibration("fcp", detector, protocol))
         sections += self.balanced_accuracy("fcp-pointwise", detector, protocol)

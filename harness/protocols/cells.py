@@ -47,17 +47,17 @@ from harness.eval.metrics import PROGRESS_POINTS, truncate_to_task_min_length
 from harness.info.signals import default_cache
 from harness.protocols.matrix import Cell
 from harness.protocols.splits import Split
-from harness.rundir import RESULT_SCHEMA_VERSION, Status
+from harness.results import CellResult, Status
 
 #: The headline alarm rule, and the result key of each rule's per-α metrics.
 HEADLINE_METHOD = "band"
 METRICS_KEY = {"band": "metrics", "pointwise": "metrics_pointwise"}
-FINISHED = (Status.OK, Status.NOT_APPLICABLE)
 
 
 @dataclass
 class CellOutcome:
-    """What a cell produced: the JSON-able result and, when it ran, one row per test rollout.
+    """What a cell produced: its result and, when it ran, one row per test rollout
+    (:data:`harness.rundir.SCORES_COLUMNS`).
 
     ``columns`` holds, per test rollout: ``episode_id``, ``label``, ``scores`` (the
     per-step score curve), ``length`` and ``scored_length`` (the steps the
@@ -68,7 +68,7 @@ class CellOutcome:
     ``signals`` (T, m) that fed the GRUs.
     """
 
-    result: dict[str, Any]
+    result: CellResult
     columns: dict[str, list[Any]] = field(default_factory=dict)
 
 
@@ -103,18 +103,8 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
     raised. ``provenance`` (the plugin's distribution, version and code hash, and failbench's core code hash,
     as the cell's key holds them) is recorded in the result.
     """
-    protocol = cell.protocol.protocol()
-    spec = _spec(cell)
-    params = detector_params(cell)
-    result: dict[str, Any] = {
-        "schema_version": RESULT_SCHEMA_VERSION, "cell": key, "protocol": protocol.name,
-        "protocol_label": protocol.label(rollouts), "kind": protocol.kind,
-        "ood": protocol.ood, "detector": cell.detector_label, "detector_id": cell.detector_id, "params": params,
-        "seed": cell.seed, "alphas": list(cell.alphas), "versions": versions(), "floor": spec.floor,
-        "floor_match": list(spec.floor_match), "summary": spec.summary,
-        "provenance": provenance or {},
-    }
-    run = CellRun(cell, rollouts, params, result)
+    result = new_result(cell, key, provenance, cell.protocol.protocol().label(rollouts))
+    run = CellRun(cell, rollouts, result.params, result)
     cache = default_cache()
     lookups = (cache.hits, cache.misses)
     stage = STAGES[0][0]
@@ -122,15 +112,26 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
         for stage, step in STAGES:
             step(run)
     except NotApplicableError as error:
-        result.update(status=Status.NOT_APPLICABLE, reason=str(error), stage=stage)
+        result.status, result.reason, result.stage = Status.NOT_APPLICABLE, str(error), stage
         return CellOutcome(result)
     except Exception as error:  # recorded, retried on the next run
-        result.update(status=Status.ERROR, reason=f"{type(error).__name__}: {error}", stage=stage,
-                      traceback=traceback.format_exc())
+        result.reason, result.stage = f"{type(error).__name__}: {error}", stage
+        result.traceback = traceback.format_exc()
         return CellOutcome(result)
-    result["signal_cache"] = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
-    result["status"] = Status.OK
+    result.signal_cache = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
+    result.status = Status.OK
     return CellOutcome(result, run.columns)
+
+
+def new_result(cell: Cell, key: str, provenance: dict[str, Any] | None, protocol_label: str) -> CellResult:
+    """The result header of ``cell`` (which cell, what made it), as an ``error`` with no reason yet: only a
+    cell whose stages all pass becomes ``ok``, and one that fails is given its reason and stage."""
+    protocol, spec = cell.protocol.protocol(), _spec(cell)
+    return CellResult(cell=key, status=Status.ERROR, protocol=protocol.name, protocol_label=protocol_label,
+                      kind=protocol.kind, ood=protocol.ood, detector=cell.detector_label,
+                      detector_id=cell.detector_id, params=detector_params(cell), seed=cell.seed,
+                      alphas=list(cell.alphas), versions=versions(), provenance=provenance or {}, floor=spec.floor,
+                      summary=spec.summary, floor_match=list(spec.floor_match), reference=spec.reference)
 
 
 @dataclass
@@ -141,7 +142,7 @@ class CellRun:
     cell: Cell
     rollouts: RolloutSet
     params: dict[str, Any]
-    result: dict[str, Any]
+    result: CellResult
     columns: dict[str, list[Any]] = field(default_factory=dict)
     split: Split | None = None
     detector: Any = None
@@ -163,9 +164,9 @@ def split_stage(run: CellRun) -> None:
     if len(outcomes) < 2:
         raise NotApplicableError(f"n/a: the test set holds only {'failures' if outcomes == {1} else 'successes'}"
                                  f" ({len(split.test)} episodes); AUC and balanced accuracy are undefined")
-    run.result["sizes"] = {name: len(part) for name, part in
-                           (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
-    run.result["sizes"] |= {"calibration_successes": len(split.calibration.successes()),
+    run.result.sizes = {name: len(part) for name, part in
+                        (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
+    run.result.sizes |= {"calibration_successes": len(split.calibration.successes()),
                             "test_successes": len(split.test.successes()),
                             "moved_to_calibration": split.moved_to_calibration}
     run.split, run.calibration = split, split.calibration.successes()
@@ -179,11 +180,11 @@ def fit_stage(run: CellRun) -> None:
     started = time.perf_counter()
     run.detector = make_detector(run.cell.detector_id, **run.params)
     run.capabilities = capabilities_of(run.detector)
-    run.result["resolved_params"] = run.detector.get_params()
+    run.result.resolved_params = run.detector.get_params()
     check_training_outcomes(run.split.train, run.capabilities.fit_outcomes, run.cell.detector_label)
     run.detector.fit(run.split.train, seed=run.cell.seed)
-    run.result["timings"] = {"fit_s": time.perf_counter() - started}
-    run.result["fit_notes"] = run.detector.fit_notes()
+    run.result.timings = {"fit_s": time.perf_counter() - started}
+    run.result.fit_notes = run.detector.fit_notes()
 
 
 def score_stage(run: CellRun) -> None:
@@ -193,20 +194,20 @@ def score_stage(run: CellRun) -> None:
     calibration_scores, run.test_scores = run.detector.score(run.calibration), run.detector.score(run.split.test)
     seconds = time.perf_counter() - started
     steps = int(run.calibration.lengths().sum() + run.split.test.lengths().sum())
-    run.result["timings"] |= {"score_s": seconds, "score_per_step_us": seconds * 1e6 / max(1, steps)}
+    run.result.timings |= {"score_s": seconds, "score_per_step_us": seconds * 1e6 / max(1, steps)}
     everything = RolloutSet.concat(run.split.train, run.split.calibration, run.split.test)
     run.shortest = task_min_lengths(everything.lengths(), _tasks(everything))
     run.cut_calibration = truncate_to_task_min_length(calibration_scores, _tasks(run.calibration), run.shortest)
     run.cut_test = truncate_to_task_min_length(run.test_scores, _tasks(run.split.test), run.shortest)
-    run.result["first_scored_step"] = first_scored_step(run.cut_test)
+    run.result.first_scored_step = first_scored_step(run.cut_test)
 
 
 def calibrate_stage(run: CellRun) -> None:
     """A functional-CP threshold per α and rule (band, the headline, and pointwise) on the calibration scores."""
     for method in METHODS:
         run.thresholds[method], na = calibrate_alphas(run.cut_calibration, run.cell.alphas, method)
-        run.result["alphas_na" if method == HEADLINE_METHOD else f"alphas_na_{method}"] = na
-    run.result["thresholds"] = {str(alpha): cp.to_state() for alpha, cp in run.thresholds[HEADLINE_METHOD].items()}
+        setattr(run.result, "alphas_na" if method == HEADLINE_METHOD else f"alphas_na_{method}", na)
+    run.result.thresholds = {str(alpha): cp.to_state() for alpha, cp in run.thresholds[HEADLINE_METHOD].items()}
 
 
 def evaluate_stage(run: CellRun) -> None:
@@ -214,10 +215,11 @@ def evaluate_stage(run: CellRun) -> None:
     and the per-rollout columns with each first alarm at the first calibrated α."""
     test, labels = run.split.test, run.split.test.labels()
     for method, thresholds in run.thresholds.items():
-        run.result[METRICS_KEY[method]] = {str(alpha): evaluate(run.cut_test, labels, cp, seed=run.cell.seed).as_dict()
-                                           for alpha, cp in thresholds.items()}
+        setattr(run.result, METRICS_KEY[method], {str(alpha): evaluate(run.cut_test, labels, cp,
+                                                                        seed=run.cell.seed).as_dict()
+                                                   for alpha, cp in thresholds.items()})
     if run.capabilities.native_calibration:
-        run.result["native"], run.result["native_alphas_na"] = _native_metrics(
+        run.result.native, run.result.native_alphas_na = _native_metrics(
             run.detector, run.split.calibration, test, run.cell.alphas, run.shortest)
     first = next(iter(run.thresholds[HEADLINE_METHOD].values()))
     run.columns = {"episode_id": test.episode_ids, "label": labels.tolist(), "scores": run.test_scores,
@@ -234,12 +236,12 @@ def diagnose_stage(run: CellRun) -> None:
     run.columns["diagnosed_mode"] = _diagnoses(run.detector, run.split.calibration, test, first_alpha)
     run.columns["signals"] = _signals(run.detector, test)
     if run.capabilities.signals:
-        run.result["signal_names"] = list(run.detector.signal_names)
+        run.result.signal_names = list(run.detector.signal_names)
 
 
 def time_stage(run: CellRun) -> None:
     """The median cost of one online monitor update, for detectors that declare a streaming monitor."""
-    run.result["timings"]["monitor_step_us"] = _monitor_step_us(run.detector, run.calibration.load()[0])
+    run.result.timings["monitor_step_us"] = _monitor_step_us(run.detector, run.calibration.load()[0])
 
 
 #: A cell's stages, in order: each a function of the :class:`CellRun`, testable alone.

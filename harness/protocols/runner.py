@@ -18,8 +18,11 @@ needs read access to the stores but no write access to RUN_DIR.
 Executors: ``local`` runs cells in this process (``workers=1``) or in a pool
 of spawned processes; ``ray`` submits each cell as a Ray task to the cluster at
 ``address`` (or the one already initialised, or a new local one), keeping at
-most ``workers`` in flight. Every cell runs with one torch thread, so a
-cell's numbers do not depend on where it ran.
+most ``workers`` in flight, through the Ray loop ``collect`` uses too
+(:mod:`harness.ray_loop`): a cell that runs past ``cell_timeout_s`` is
+cancelled and one whose worker dies is recorded, as an ``error`` whose stage
+is ``timeout`` or ``crash``, and the other cells go on. Every cell runs with
+one torch thread, so a cell's numbers do not depend on where it ran.
 """
 
 from __future__ import annotations
@@ -38,19 +41,15 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
-
-from harness.atomic import atomic_directory, atomic_write_text
 from harness.data import RolloutStore
 from harness.errors import ConfigurationError
-from harness.protocols.cells import FINISHED, CellOutcome, run_cell, versions
+from harness.protocols.cells import CellOutcome, new_result, run_cell, versions
 from harness.protocols.matrix import Cell, Matrix, MatrixError, expand
 from harness.provenance import CORE_CODE, source_hash
+from harness.ray_loop import TaskFailure, ray_imap
 from harness.registry import default_registry
-from harness.rundir import (CELLS_DIR, MATRIX_FILE, RESULT_FILE, SCORES_FILE, SUMMARY_FILE, cell_dir,
-                            read_results)
+from harness.results import CellResult, RunManifest, RunSummary
+from harness.rundir import CELLS_DIR, cell_dir, read_results, write_cell, write_manifest, write_summary
 
 EXECUTORS = ("local", "ray")
 
@@ -65,17 +64,6 @@ class Task:
     out: Path
     provenance: dict[str, Any]
     superseded: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class RunSummary:
-    total: int
-    skipped: int
-    counts: dict[str, int]
-    wall_s: float
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"total": self.total, "skipped": self.skipped, "counts": self.counts, "wall_s": self.wall_s}
 
 
 def store_fingerprint(store: RolloutStore) -> str:
@@ -103,25 +91,6 @@ def _one_torch_thread() -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
-def write_cell(directory: Path, outcome: CellOutcome) -> None:
-    with atomic_directory(directory) as staging:
-        (staging / RESULT_FILE).write_text(json.dumps(outcome.result, indent=1, default=float))
-        if outcome.columns:
-            pq.write_table(_scores_table(outcome.columns), staging / SCORES_FILE)
-
-
-_COLUMN_TYPES = {"episode_id": pa.string(), "label": pa.int8(), "scores": pa.list_(pa.float64()),
-                 "length": pa.int32(), "scored_length": pa.int32(), "failure_mode": pa.string(),
-                 "failure_onset": pa.int32(), "alarm_step": pa.int32(), "diagnosed_mode": pa.string(),
-                 "signals": pa.list_(pa.list_(pa.float32()))}
-
-
-def _scores_table(columns: dict[str, list[Any]]) -> pa.Table:
-    values = {**columns, "scores": [np.asarray(curve, dtype=np.float64).tolist() for curve in columns["scores"]],
-              "signals": [None if s is None else np.asarray(s, dtype=np.float32).tolist() for s in columns["signals"]]}
-    return pa.table({name: pa.array(values[name], kind) for name, kind in _COLUMN_TYPES.items()})
-
-
 def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[Task], int]:
     """The tasks still to run, and how many cells already finished.
 
@@ -130,7 +99,7 @@ def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[T
     _check_rerun(matrix, rerun)
     fingerprints = {name: store_fingerprint(RolloutStore(matrix.store_path(name))) for name in matrix.stores}
     provenance = _provenance(matrix)
-    existing = {result["cell"]: result for result in read_results(out)}
+    existing = {result.cell: result for result in read_results(out)}
     by_slot = _keys_by_slot(existing.values())
     rerun = set(rerun)
     tasks, done = [], 0
@@ -139,15 +108,14 @@ def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[T
         superseded = tuple(k for k in by_slot.get(cell.slot, ()) if k != key)
         previous = existing.get(key)
         chosen = bool({"all", cell.detector_id, cell.detector_label} & rerun)
-        if previous is not None and previous["status"] in FINISHED and not chosen:
+        if previous is not None and previous.finished and not chosen:
             done += 1
             _remove_cells(out, superseded)
             continue
         tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out, provenance[cell.detector_id],
                           superseded))
-    _write_json(out / MATRIX_FILE, {"matrix": matrix.model_dump(mode="json"), "hash": matrix.config_hash(),
-                                      "stores": fingerprints, "versions": versions(),
-                                      "provenance": {detector: p["plugin"] for detector, p in provenance.items()}})
+    write_manifest(out, RunManifest(matrix.model_dump(mode="json"), matrix.config_hash(), fingerprints, versions(),
+                                    {detector: p["plugin"] for detector, p in provenance.items()}))
     return tasks, done
 
 
@@ -167,11 +135,11 @@ def _provenance(matrix: Matrix) -> dict[str, dict[str, Any]]:
             for d in matrix.detectors}
 
 
-def _keys_by_slot(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str, int], list[str]]:
+def _keys_by_slot(results: Iterable[CellResult]) -> dict[tuple[str, str, int], list[str]]:
     """The keys of cells already in the run folder, by (protocol, detector label, seed)."""
     slots: dict[tuple[str, str, int], list[str]] = {}
     for result in results:
-        slots.setdefault((result["protocol"], result["detector"], result["seed"]), []).append(result["cell"])
+        slots.setdefault(result.slot, []).append(result.cell)
     return slots
 
 
@@ -181,14 +149,15 @@ def _remove_cells(out: Path, keys: Iterable[str]) -> None:
 
 
 def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "local", workers: int = 1,
-               address: str | None = None, rerun: Collection[str] = (),
-               progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> RunSummary:
+               address: str | None = None, rerun: Collection[str] = (), cell_timeout_s: float | None = None,
+               progress: Callable[[int, int, CellResult], None] | None = None) -> RunSummary:
     """Run every unfinished cell of ``matrix`` into ``out``; ``progress(done, total, result)`` after each cell.
 
     ``rerun`` names detectors (ids or labels, or ``"all"``) whose finished cells run again.
 
     ``address`` is the Ray cluster for ``executor="ray"`` (``"auto"``, ``"ray://host:10001"``; ``None``: the
-    cluster this process already joined, else a new local one).
+    cluster this process already joined, else a new local one). ``cell_timeout_s`` (ray only; default none)
+    cancels a cell that runs longer and records it as an error.
     """
     if executor not in EXECUTORS:
         raise ConfigurationError(f"executor must be one of {EXECUTORS}, got {executor!r}")
@@ -196,21 +165,25 @@ def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "
         raise ConfigurationError(f"workers must be at least 1, got {workers}")
     if address is not None and executor != "ray":
         raise ConfigurationError(f"address is for the ray executor; the {executor} executor takes none")
+    if cell_timeout_s is not None and (executor != "ray" or cell_timeout_s <= 0):
+        raise ConfigurationError(f"a cell timeout is a positive number of seconds for the ray executor, got "
+                                 f"{cell_timeout_s} with the {executor} executor")
     out = Path(out)
     (out / CELLS_DIR).mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     tasks, done = plan(matrix, out, rerun)
     counts: dict[str, int] = {}
-    outcomes = _ray_outcomes(tasks, workers, address) if executor == "ray" else _local_outcomes(tasks, workers)
+    outcomes = (_ray_outcomes(tasks, workers, address, cell_timeout_s) if executor == "ray"
+                else _local_outcomes(tasks, workers))
     for index, (task, outcome) in enumerate(outcomes, start=1):
-        write_cell(cell_dir(out, task.key), outcome)
+        write_cell(out, outcome.result, outcome.columns)
         _remove_cells(out, task.superseded)
-        status = outcome.result["status"]
+        status = outcome.result.status.value
         counts[status] = counts.get(status, 0) + 1
         if progress is not None:
             progress(index, len(tasks), outcome.result)
     summary = RunSummary(total=len(tasks) + done, skipped=done, counts=counts, wall_s=time.perf_counter() - started)
-    _write_json(out / SUMMARY_FILE, summary.as_dict())
+    write_summary(out, summary)
     return summary
 
 
@@ -239,27 +212,22 @@ def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _ray_outcomes(tasks: list[Task], workers: int, address: str | None) -> Iterable[tuple[Task, CellOutcome]]:
-    """Cells as Ray tasks (one CPU each), at most ``workers`` in flight, yielded as they finish."""
-    import ray
-
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1, max_retries=0)(execute_task)
-    queue, running = list(reversed(tasks)), {}
-    while queue or running:
-        while queue and len(running) < workers:
-            task = queue.pop()
-            running[remote.remote(task)] = task
-        finished, _ = ray.wait(list(running), num_returns=1)
-        task = running.pop(finished[0])
-        yield task, ray.get(finished[0])
+def _ray_outcomes(tasks: list[Task], workers: int, address: str | None, timeout_s: float | None
+                  ) -> Iterable[tuple[Task, CellOutcome]]:
+    """Cells as Ray tasks (one CPU each), at most ``workers`` in flight, yielded as they finish; a cell the
+    loop lost (timed out, worker died) is an error result of that cell."""
+    for index, outcome in ray_imap(execute_task, tasks, workers=workers, timeout_s=timeout_s, address=address):
+        task = tasks[index]
+        yield task, (lost_cell(task, outcome) if isinstance(outcome, TaskFailure) else outcome)
 
 
-def _write_json(path: Path, data: Any) -> None:
-    atomic_write_text(path, json.dumps(data, indent=1, default=str))
+def lost_cell(task: Task, failure: TaskFailure) -> CellOutcome:
+    """The error result of a cell whose Ray task gave no result; its stage is the failure's kind."""
+    result = new_result(task.cell, task.key, task.provenance, task.cell.protocol.name)
+    result.reason, result.stage, result.traceback = f"cell {failure.message}", failure.kind, failure.message
+    return CellOutcome(result)
 
 
-def load_results(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
+def load_results(out: str | os.PathLike[str]) -> list[CellResult]:
     """Every cell result in a run directory (see :func:`harness.rundir.read_results`)."""
     return read_results(out)

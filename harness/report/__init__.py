@@ -16,22 +16,16 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import pandas as pd
 
 from harness.atomic import atomic_write_text
-from harness.errors import FailbenchError
+from harness.errors import FailbenchError, RunDirectoryError
 from harness.report import figures, tables
-from harness.report.frame import (
-    RunDirectoryError,
-    cells_frame,
-    plugins_frame,
-    read_run,
-    rollouts_frame,
-    status_frame,
-)
+from harness.report.frame import cells_frame, plugins_frame, rollouts_frame, status_frame
 from harness.report.sections import Progress, ReportSection, ReportTable, RunTables, no_progress
+from harness.results import RunManifest
+from harness.rundir import read_run
 
 __all__ = ["Report", "ReportSectionError", "RunDirectoryError", "build_tables", "write_report"]
 
@@ -49,7 +43,7 @@ class Report:
     """
 
     tables: dict[str, pd.DataFrame]
-    manifest: dict[str, Any]
+    manifest: RunManifest
     files: dict[str, list[str]] = field(default_factory=lambda: {"csv": [], "png": [], "empty": []})
     sections: dict[str, list[ReportTable]] = field(default_factory=dict)
 
@@ -64,7 +58,8 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
            ) -> tuple[Report, RunTables, list[ReportSection]]:
     """The report's tables, the frames the sections read, and the sections that applied (in
     ``report.sections`` order)."""
-    manifest, results = read_run(run_dir)
+    run_result = read_run(run_dir)
+    manifest, results = run_result.manifest, run_result.cells
     cells = cells_frame(results)
     rollouts = rollouts_frame(run_dir, results)
     built = {
@@ -76,6 +71,7 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
         "calibration": tables.calibration_table(cells),
         "calibration_pointwise": tables.calibration_table(cells, "fcp-pointwise"),
         "floor": tables.floor_table(cells, rollouts),
+        "headroom": tables.headroom_table(cells),
         "scoring_start": tables.scoring_start_table(cells),
         "latency": tables.latency_table(cells),
         "attribution_accuracy": tables.attribution_accuracy(rollouts),
@@ -152,13 +148,13 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
     for section, contributed in zip(applied, report.sections.values()):
         for path in section.figures(run, contributed, out):
             report.files["png" if path.suffix == ".png" else "csv"].append(path.name)
-    atomic_write_text(out / "index.json", json.dumps({"run": str(run_dir), "hash": report.manifest.get("hash"),
+    atomic_write_text(out / "index.json", json.dumps({"run": str(run_dir), "hash": report.manifest.hash,
                                                 "files": report.files}, indent=1))
     return report
 
 
-def _store_paths(manifest: dict[str, Any]) -> dict[str, Path]:
-    matrix = manifest["matrix"]
+def _store_paths(manifest: RunManifest) -> dict[str, Path]:
+    matrix = manifest.matrix
     root = Path(matrix.get("root", "."))
     return {name: (Path(p) if Path(p).is_absolute() else root / p) for name, p in matrix["stores"].items()}
 

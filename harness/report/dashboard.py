@@ -23,8 +23,8 @@ from harness.atomic import atomic_write_text
 from harness.detect.conformal import FunctionalCP, progress_of
 from harness.errors import FailbenchError
 from harness.plots import pyplot, save_figure
-from harness.report.frame import read_run
-from harness.rundir import scores_path
+from harness.results import CellResult
+from harness.rundir import read_results, scores_path
 
 
 class DashboardError(FailbenchError, ValueError):
@@ -69,46 +69,46 @@ class EpisodeView:
                 "injected mode": self.failure_mode, "injected onset (step)": self.failure_onset}
 
 
-def _pick_cell(results: list[dict[str, Any]], detector: str | None, protocol: str | None,
-               seed: int | None) -> dict[str, Any]:
-    candidates = [r for r in results if r["status"] == "ok" and (detector is None or r["detector"] == detector)
-                  and (protocol is None or r["protocol"] == protocol) and (seed is None or r["seed"] == seed)]
+def _pick_cell(results: list[CellResult], detector: str | None, protocol: str | None,
+               seed: int | None) -> CellResult:
+    candidates = [r for r in results if r.ok and (detector is None or r.detector == detector)
+                  and (protocol is None or r.protocol == protocol) and (seed is None or r.seed == seed)]
     if not candidates:
-        known = sorted({(r["protocol"], r["detector"], r["seed"]) for r in results if r["status"] == "ok"})
+        known = sorted({r.slot for r in results if r.ok})
         raise DashboardError(f"no finished cell matches detector={detector!r} protocol={protocol!r} seed={seed!r}; "
                              f"finished (protocol, detector, seed): {known[:12]}{' ...' if len(known) > 12 else ''}")
     # A detector with signals (and a diagnosis) shows the most; prefer it when the detector is left open.
-    return sorted(candidates, key=lambda r: ("signal_names" not in r, r["protocol"], r["detector"], r["seed"]))[0]
+    return sorted(candidates, key=lambda r: (r.signal_names is None, *r.slot))[0]
 
 
 def episode_view(run_dir: str | os.PathLike[str], episode_id: str | None = None, *, detector: str | None = None,
                  protocol: str | None = None, seed: int | None = None, alpha: float | None = None,
-                 rows: pd.DataFrame | None = None, cell: dict[str, Any] | None = None) -> EpisodeView:
+                 rows: pd.DataFrame | None = None, cell: CellResult | None = None) -> EpisodeView:
     """The view of ``episode_id`` (default: the cell's first test episode) in the matching cell."""
     if cell is None:
-        cell = _pick_cell(read_run(run_dir)[1], detector, protocol, seed)
+        cell = _pick_cell(read_results(run_dir), detector, protocol, seed)
     if rows is None:
-        rows = pd.read_parquet(scores_path(run_dir, cell["cell"]))
+        rows = pd.read_parquet(scores_path(run_dir, cell.cell))
     if episode_id is None:
         episode_id = str(rows["episode_id"].iloc[0])
     match = rows[rows["episode_id"] == episode_id]
     if match.empty:
-        raise DashboardError(f"episode {episode_id!r} is not a test episode of cell {cell['protocol']} / "
-                             f"{cell['detector']} / seed {cell['seed']}; its test episodes include "
+        raise DashboardError(f"episode {episode_id!r} is not a test episode of cell {cell.protocol} / "
+                             f"{cell.detector} / seed {cell.seed}; its test episodes include "
                              f"{rows['episode_id'].head(5).tolist()}")
     row = match.iloc[0]
-    calibrated = [a for a in cell["alphas"] if str(a) in cell.get("thresholds", {})]
+    calibrated = [a for a in cell.alphas if str(a) in cell.thresholds]
     alpha = float(calibrated[0]) if alpha is None and calibrated else alpha
-    if str(alpha) not in cell.get("thresholds", {}):
-        raise DashboardError(f"α={alpha} was not calibrated in this run; choose from {cell['alphas']}")
-    cp = FunctionalCP.from_state(cell["thresholds"][str(alpha)])
+    if str(alpha) not in cell.thresholds:
+        raise DashboardError(f"α={alpha} was not calibrated in this run; choose from {cell.alphas}")
+    cp = FunctionalCP.from_state(cell.thresholds[str(alpha)])
     scored = int(row["scored_length"])
     scores = np.asarray(row["scores"], dtype=np.float64)
     threshold = np.full(len(scores), np.nan)
     threshold[:scored] = cp.threshold(progress_of(scored))
     signals = None if row["signals"] is None else np.stack([np.asarray(step) for step in row["signals"]])
-    return EpisodeView(episode_id, cell["protocol_label"], cell["detector"], cell["seed"], alpha, int(row["label"]),
-                       scores, threshold, signals, cell.get("signal_names", []), cp.alarm_step(scores[:scored]),
+    return EpisodeView(episode_id, cell.protocol_label, cell.detector, cell.seed, alpha, int(row["label"]),
+                       scores, threshold, signals, cell.signal_names or [], cp.alarm_step(scores[:scored]),
                        row["diagnosed_mode"], row["failure_mode"],
                        None if pd.isna(row["failure_onset"]) else int(row["failure_onset"]))
 
@@ -154,8 +154,8 @@ def write_gallery(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], 
                   detector: str | None = None, protocol: str | None = None, seed: int | None = None,
                   alpha: float | None = None, sample_seed: int = 0) -> tuple[Path, Path]:
     """A grid of ``count`` test rollouts of one cell (half failures where there are enough), PNG and HTML."""
-    cell = _pick_cell(read_run(run_dir)[1], detector, protocol, seed)
-    rows = pd.read_parquet(scores_path(run_dir, cell["cell"]))
+    cell = _pick_cell(read_results(run_dir), detector, protocol, seed)
+    rows = pd.read_parquet(scores_path(run_dir, cell.cell))
     rng = np.random.default_rng(sample_seed)
     failures, successes = rows[rows["label"] == 1], rows[rows["label"] == 0]
     take_failures = min(len(failures), max(count - len(successes), (count + 1) // 2))
@@ -179,8 +179,8 @@ def write_gallery(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], 
     facts = pd.DataFrame([v.facts() for v in views]).to_html(index=False, border=0, na_rep="–")
     page = atomic_write_text(out / "gallery.html", "<!doctype html><html lang='en'><head><meta charset='utf-8'>"
                              "<title>gallery</title></head><body><h1>Gallery: "
-                             f"{html.escape(cell['protocol_label'])} / {html.escape(cell['detector'])} / seed "
-                             f"{cell['seed']}</h1>{facts}<img src='gallery.png' alt='gallery'></body></html>")
+                             f"{html.escape(cell.protocol_label)} / {html.escape(cell.detector)} / seed "
+                             f"{cell.seed}</h1>{facts}<img src='gallery.png' alt='gallery'></body></html>")
     atomic_write_text(out / "gallery.json", json.dumps([v.facts() for v in views], indent=1, default=str))
     return png, page
 

@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any
 
 import pandas as pd
 
 from harness.eval.metrics import PROGRESS_POINTS
-from harness.rundir import RunDirectoryError, read_manifest, read_results, scores_path
+from harness.results import CellResult
+from harness.rundir import scores_path
 
 #: The columns every row of :func:`cells_frame` has (besides ``ba@<progress>``).
 CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
                 "alpha", "auc", "auc_per_step", "tpr", "tnr", "balanced_accuracy", "detection_time",
                 "test_successes", "quiet_successes", "params", "first_scored_step", "floor", "floor_match",
-                "score_per_step_us", "monitor_step_us", "fit_s")
+                "reference", "score_per_step_us", "monitor_step_us", "fit_s")
 #: The alarm rules a cell reports, with the result key holding each one's per-α metrics. ``fcp`` is the
 #: headline rule (the band variant of functional CP), ``fcp-pointwise`` the paper's pointwise rule.
 RULES = {"fcp": "metrics", "fcp-pointwise": "metrics_pointwise", "native": "native"}
@@ -28,27 +28,22 @@ RULE_NAMES = {"fcp": "functional CP (band)", "fcp-pointwise": "functional CP, po
 BA_COLUMNS = tuple(f"ba@{point}" for point in PROGRESS_POINTS)
 
 
-def read_run(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The run's ``matrix.json`` and every cell result, whatever its status."""
-    return read_manifest(run_dir), read_results(run_dir)
-
-
-def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
+def cells_frame(results: list[CellResult]) -> pd.DataFrame:
     """One row per ``ok`` cell, α and rule (:data:`RULES`: the functional CP every detector gets, band and
     pointwise, and the detector's ``native`` rule). ``params`` holds the cell's resolved detector parameters
-    (a dict, read by plugins' report sections), ``floor_match`` the parameters its floor must share."""
+    (a dict, read by plugins' report sections), ``floor_match`` the parameters its floor must share,
+    ``reference`` the role of a reference detector (ceiling or floor; None for the others)."""
     rows = []
     for result in results:
-        if result["status"] != "ok":
+        if not result.ok:
             continue
-        common = {name: result[name] for name in ("cell", "protocol", "protocol_label", "kind", "ood", "detector",
-                                                  "detector_id", "seed")}
-        common |= {"params": result.get("resolved_params", result["params"]),
-                   "floor_match": tuple(result.get("floor_match", ())),
-                   "first_scored_step": result.get("first_scored_step"), "floor": result.get("floor"),
-                   **{name: result["timings"].get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s")}}
+        common = {name: getattr(result, name) for name in ("cell", "protocol", "protocol_label", "kind", "ood",
+                                                           "detector", "detector_id", "seed", "first_scored_step",
+                                                           "floor", "reference")}
+        common |= {"params": result.resolved_params, "floor_match": tuple(result.floor_match),
+                   **{name: result.timings.get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s")}}
         for rule, key in RULES.items():
-            for alpha, values in result.get(key, {}).items():
+            for alpha, values in (getattr(result, key) or {}).items():
                 curve = {f"ba@{point}": value for point, value in values["ba_vs_progress"].items()}
                 check = values.get("calibration", {})
                 successes = check.get("successes")
@@ -60,35 +55,35 @@ def cells_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=[*CELL_COLUMNS, *BA_COLUMNS])
 
 
-def status_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
+def status_frame(results: list[CellResult]) -> pd.DataFrame:
     """Every cell with its status and, for ``n/a`` and ``error``, the reason."""
-    return pd.DataFrame([{"protocol": r["protocol_label"], "detector": r["detector"], "seed": r["seed"],
-                          "status": r["status"], "reason": r.get("reason", "")} for r in results],
+    return pd.DataFrame([{"protocol": r.protocol_label, "detector": r.detector, "seed": r.seed,
+                          "status": r.status.value, "reason": r.reason or ""} for r in results],
                         columns=["protocol", "detector", "seed", "status", "reason"])
 
 
 PLUGIN_COLUMNS = ["detector", "detector_id", "distribution", "version", "code", "summary", "params"]
 
 
-def plugins_frame(results: list[dict[str, Any]]) -> pd.DataFrame:
+def plugins_frame(results: list[CellResult]) -> pd.DataFrame:
     """Per detector label, the plugin that produced its cells: distribution, version and code hash
     (:mod:`harness.provenance`), the plugin's summary and the parameters the matrix set; cells run before
     failbench recorded these show none."""
-    rows = {(r["detector"], r["detector_id"]): {
-        "detector": r["detector"], "detector_id": r["detector_id"], **r.get("provenance", {}).get("plugin", {}),
-        "summary": r.get("summary"), "params": json.dumps(r["params"], sort_keys=True, default=str)}
+    rows = {(r.detector, r.detector_id): {
+        "detector": r.detector, "detector_id": r.detector_id, **r.provenance.get("plugin", {}),
+        "summary": r.summary, "params": json.dumps(r.params, sort_keys=True, default=str)}
         for r in results}
     return pd.DataFrame(sorted(rows.values(), key=lambda row: row["detector"]), columns=PLUGIN_COLUMNS)
 
 
-def rollouts_frame(run_dir: str | os.PathLike[str], results: list[dict[str, Any]]) -> pd.DataFrame:
+def rollouts_frame(run_dir: str | os.PathLike[str], results: list[CellResult]) -> pd.DataFrame:
     """One row per scored test rollout of every ``ok`` cell, with the cell's protocol, detector and seed."""
     frames = []
     for result in results:
-        path = scores_path(run_dir, result["cell"])
-        if result["status"] != "ok" or not path.exists():
+        path = scores_path(run_dir, result.cell)
+        if not result.ok or not path.exists():
             continue
         table = pd.read_parquet(path)
-        frames.append(table.assign(cell=result["cell"], protocol=result["protocol"], detector=result["detector"],
-                                   detector_id=result["detector_id"], seed=result["seed"]))
+        frames.append(table.assign(cell=result.cell, protocol=result.protocol, detector=result.detector,
+                                   detector_id=result.detector_id, seed=result.seed))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

@@ -35,6 +35,8 @@ from typing import Any, ClassVar
 
 import pandas as pd
 
+from harness.results import RunManifest
+
 Progress = Callable[[Iterable[Any], str], Iterable[Any]]
 
 
@@ -53,7 +55,7 @@ class RunTables:
     """
 
     run_dir: Path
-    manifest: dict[str, Any]
+    manifest: RunManifest
     cells: pd.DataFrame
     rollouts: pd.DataFrame
     store_paths: dict[str, Path]

@@ -46,8 +46,39 @@ def mean_std_pivot(table: pd.DataFrame, index: str | list[str], columns: str | l
 
 
 def auc_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """AUC (max-pooled score) per detector and protocol."""
-    return mean_std(one_row_per_cell(cells), ["detector", "protocol_label"], "auc")
+    """AUC (max-pooled score) per detector and protocol, with each reference detector's role (``reference``:
+    ceiling or floor; empty for the detectors a board ranks)."""
+    return mean_std(one_row_per_cell(cells), ["detector", "protocol_label", "reference"], "auc")
+
+
+def headroom_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Each detector's AUC as the share of the reference gap it closes, per protocol: (AUC − floor) / (ceiling
+    − floor), with the ceiling and floor the cells of the reference detectors (``PluginSpec.reference``) run
+    under the same protocol and seed, at their defaults where the matrix holds several.
+
+    ``closed`` is the mean over seeds of the per-seed share (``n`` seeds with both references); it is NaN for
+    a seed where the ceiling does not exceed the floor, since there is then no gap to close. 1 means the
+    detector matches the ceiling, 0 the floor. The reference detectors get no row: they are not ranked.
+    """
+    columns = ["protocol_label", "detector", "auc", "ceiling_auc", "floor_auc", "closed", "n"]
+    per_cell = one_row_per_cell(cells)
+    references = per_cell.dropna(subset=["reference"])
+    if references.empty:
+        return pd.DataFrame(columns=columns)
+    references = references.assign(default=references["detector"] == references["detector_id"]).sort_values(
+        "default", kind="stable")
+    reference_auc = references.groupby(["protocol_label", "seed", "reference"])["auc"].last().unstack("reference")
+    reference_auc = reference_auc.reindex(columns=["ceiling", "floor"]).add_suffix("_auc")
+    ranked = per_cell[per_cell["reference"].isna()].join(reference_auc, on=["protocol_label", "seed"])
+    ranked = ranked.dropna(subset=["ceiling_auc", "floor_auc"])
+    if ranked.empty:
+        return pd.DataFrame(columns=columns)
+    gap = ranked["ceiling_auc"] - ranked["floor_auc"]
+    ranked = ranked.assign(closed=((ranked["auc"] - ranked["floor_auc"]) / gap).where(gap > 0))
+    out = ranked.groupby(["protocol_label", "detector"], sort=True).agg(
+        auc=("auc", "mean"), ceiling_auc=("ceiling_auc", "mean"), floor_auc=("floor_auc", "mean"),
+        closed=("closed", "mean"), n=("seed", "count")).reset_index()
+    return out[columns]
 
 
 def alpha_table(cells: pd.DataFrame) -> pd.DataFrame:

@@ -102,6 +102,15 @@ def _baselines() -> list[PluginSpec]:
         PluginSpec("fail-detect-rnd", fail_detect, requires=("state_emb",), dependencies=torch, ood_params=_SMALL,
                    defaults={"kind": "rnd"}, summary="FAIL-Detect RND on state embedding and action, successes only"),
     ]
+    references = "plugins.detectors.references"
+    specs += [
+        PluginSpec("oracle", f"{references}:OracleDetector", requires=("obs_state",), dependencies=_DEPS,
+                   reference="ceiling",
+                   summary="ceiling, not deployable: one GRU over the privileged state (obs_state: object and goal "
+                           "poses)"),
+        PluginSpec("chance", f"{references}:ChanceDetector", requires=("actions",), reference="floor",
+                   summary="floor: i.i.d. uniform scores seeded per episode, no information"),
+    ]
     specs += [PluginSpec(name, "plugins.detectors.scores:ActionScoreDetector", requires=("action_emb",),
                          dependencies=_DEPS, defaults={"signal": name}, ood_params=_SMALL, summary=summary)
               for name, summary in _ACTION_SCORE_SUMMARIES.items()]

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, Optional, TypeVar
 
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, track
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 import harness
@@ -50,9 +50,10 @@ def _command(group: typer.Typer, name: str | None = None) -> Callable[[_Command]
     return register
 
 
-def _progress(items: Iterable[_Item], description: str = "working") -> Iterable[_Item]:
-    """A progress bar over ``items`` (for the library's ``progress`` callbacks that wrap an iterable)."""
-    return track(items, description=description, console=console, transient=False)
+def _progress(items: Iterable[_Item], description: str = "working") -> Iterator[_Item]:
+    """The :func:`_bar` over ``items`` (for the library's ``progress`` callbacks that wrap an iterable)."""
+    with _bar() as bar:
+        yield from bar.track(items, description=description)
 
 
 def _bar(*fields: str, description_width: int = 0) -> Progress:

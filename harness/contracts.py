@@ -50,7 +50,9 @@ class StepRecord:
     ``state_emb`` and ``action_emb`` are 1-D embeddings of what the policy saw
     and what it decided; ``latent`` is an optional extra feature (SAFE's input);
     ``sampled_chunks[N, H, A]`` are optional extra action chunks sampled for the
-    same observation (for sample-consistency detectors such as STAC).
+    same observation (for sample-consistency detectors such as STAC);
+    ``obs_state`` is the optional recorded state (proprioception, and in
+    simulation the object poses), for monitors that read the robot's motion.
     """
 
     action: np.ndarray
@@ -58,13 +60,15 @@ class StepRecord:
     action_emb: np.ndarray
     latent: np.ndarray | None = None
     sampled_chunks: np.ndarray | None = None
+    obs_state: np.ndarray | None = None
 
 
 def step_records(rollout: Rollout) -> list[StepRecord]:
     """The rollout's steps as the records a policy would have exposed online, for replaying into a monitor."""
     return [StepRecord(action=rollout.actions[t], state_emb=rollout.state_emb[t], action_emb=rollout.action_emb[t],
                        latent=None if rollout.latent is None else rollout.latent[t],
-                       sampled_chunks=None if rollout.sampled_chunks is None else rollout.sampled_chunks[t])
+                       sampled_chunks=None if rollout.sampled_chunks is None else rollout.sampled_chunks[t],
+                       obs_state=None if rollout.obs_state is None else rollout.obs_state[t])
             for t in range(rollout.length)]
 
 

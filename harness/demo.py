@@ -78,6 +78,16 @@ params = {{ epochs = 30 }}
 [[detectors]]
 id = "fail-detect"
 
+# Training-free monitors of the executed actions: rows any learned detector must beat.
+[[detectors]]
+id = "action-reversal"
+
+[[detectors]]
+id = "action-jerk"
+
+[[detectors]]
+id = "action-stall"
+
 # The ceiling (privileged state, not deployable) and the floor (no information) of every protocol.
 [[detectors]]
 id = "oracle"

@@ -80,12 +80,13 @@ class CalibratedMonitor:
     def _batch_score(self) -> float:
         records = self._records
         optional = {name: np.stack([getattr(r, name) for r in records])
-                    for name in ("latent", "sampled_chunks") if getattr(records[0], name) is not None}
+                    for name in ("latent", "sampled_chunks", "obs_state") if getattr(records[0], name) is not None}
         so_far = dataclasses.replace(
             self._template, episode_id=f"{self._template.episode_id}/online",
             actions=np.stack([r.action for r in records]),
             state_emb=np.stack([r.state_emb for r in records]), action_emb=np.stack([r.action_emb for r in records]),
-            obs_state=None, latent=optional.get("latent"), sampled_chunks=optional.get("sampled_chunks"),
+            obs_state=optional.get("obs_state"), latent=optional.get("latent"),
+            sampled_chunks=optional.get("sampled_chunks"),
             failure_mode=None, failure_onset=None)
         return float(self.detector.score(RolloutSet([so_far]))[0][-1])
 

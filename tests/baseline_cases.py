@@ -11,7 +11,9 @@ failure carries the requested ``effects``:
 * ``"spread"``: the sampled chunks spread out (uncertainty) but stay consistent;
 * ``"wide"``: the sampled chunks are spread out from the first step on, so consecutive calls never disagree;
 * ``"privileged"``: the privileged state ``obs_state`` (otherwise its own random walk) moves to a region no
-  success visits, as a misplaced object would: what only the oracle reads.
+  success visits, as a misplaced object would: what only the oracle reads;
+* ``"oscillate"``: the executed actions (not their embeddings) swing back and forth step by step;
+* ``"freeze"``: the executed actions and the recorded state stop changing (a stalled robot).
 
 With no effects, failures are drawn exactly like successes: a detector can only be at chance.
 """
@@ -24,7 +26,7 @@ import numpy as np
 
 from harness.data import Rollout, RolloutSet
 
-EFFECTS = ("actions", "state", "latent", "inconsistent", "spread", "wide", "privileged")
+EFFECTS = ("actions", "state", "latent", "inconsistent", "spread", "wide", "privileged", "oscillate", "freeze")
 
 
 def _walk(rng: np.random.Generator, steps: int, dim: int, scale: float = 0.1) -> np.ndarray:
@@ -66,6 +68,12 @@ def make_case(effects: Sequence[str] = (), *, n: int = 80, seed: int = 0, length
         obs_state = np.tanh(_walk(rng, length, 6)) + rng.normal(scale=0.05, size=(length, 6))
         if "privileged" in active:
             obs_state[onset:] += 2.0
+        if "oscillate" in active:
+            actions = actions.copy()
+            actions[onset:] += 0.3 * (-1.0) ** np.arange(length - onset)[:, None]
+        if "freeze" in active:
+            actions, obs_state = actions.copy(), obs_state.copy()
+            actions[onset:], obs_state[onset:] = actions[onset], obs_state[onset]
         rollouts.append(Rollout(
             episode_id=f"{policy}-{seed}-{index:03d}", policy=policy, env="case:task", task="task", domain="sim/case",
             seed=index, success=not failed, actions=actions, state_emb=state_emb, action_emb=action_emb,

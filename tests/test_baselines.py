@@ -30,6 +30,9 @@ CASES = {
     "cos": (GRU, ("actions",), ()),
     "grad": (GRU, ("actions",), ()),
     "oracle": (GRU, ("privileged",), ("state", "actions")),
+    "action-reversal": ({}, ("oscillate",), ("state", "actions")),
+    "action-jerk": ({}, ("oscillate",), ("state", "actions")),
+    "action-stall": ({}, ("freeze",), ("state", "oscillate")),
 }
 CONFORMANCE = {name: {**params, "epochs": 3} if "epochs" in params else params for name, (params, _, _) in CASES.items()}
 
@@ -42,6 +45,7 @@ DECLARED = {"safe-mlp": ({"streaming"}, "both"), "safe-lstm": ({"streaming"}, "b
             "gru-stac": (GRU_PIPELINE, "both"), "fiper-ace": (GRU_PIPELINE, "both"),
             "fiper": ({"native_calibration"}, "successes"), "fail-detect": ({"streaming"}, "successes"),
             "fail-detect-rnd": ({"streaming"}, "successes"), "oracle": ({"persistence"}, "both"),
+            **{f"action-{kind}": ({"streaming", "persistence"}, "successes") for kind in ("reversal", "jerk", "stall")},
             **{name: (GRU_PIPELINE, "both") for name in ("var", "knn", "cos", "grad")}}
 
 
@@ -195,3 +199,36 @@ def test_monitors_refuse_a_policy_they_were_not_fitted_on():
             detector.monitor(source="b")
         assert detector.monitor(source="a") is not None
         assert detector.monitor(source=train.infos[0].source) is not None
+
+
+# -- the black-box action monitors, on windows worked by hand --------------------------------------
+
+def _monitor(name: str, actions: np.ndarray, states: np.ndarray | None = None, **params) -> np.ndarray:
+    """``name`` fitted on smooth successes (dead bands near 0), scoring one rollout of these actions."""
+    train = make_case(seed=0).successes()
+    detector = make_detector(name, window=5, **params).fit(train, seed=0)
+    (rollout,) = list(make_case(seed=1, n=1, length=len(actions)))
+    rollout = rollout.replace(actions=actions, obs_state=actions.copy() if states is None else states)
+    return detector.score(RolloutSet([rollout]))[0]
+
+
+def test_the_action_monitors_score_windows_as_defined():
+    steps = np.arange(12, dtype=np.float64)[:, None]
+    zigzag = np.hstack([(-1.0) ** steps, steps, 2 * steps])  # dimension 0 reverses at every step, the others never
+    reversal = _monitor("action-reversal", zigzag)
+    assert np.isnan(reversal[:4]).all() and np.allclose(reversal[4:], 1 / 3)  # first full window at t = W - 1
+    assert np.allclose(_monitor("action-reversal", zigzag, dims=[1, 2])[4:], 0.0)
+    cubic = np.hstack([steps ** 3, steps ** 2, steps])  # Δ³(t³) = 6 everywhere, Δ³(t²) = Δ³(t) = 0
+    assert np.allclose(_monitor("action-jerk", cubic)[4:], 2.0)
+    still = np.vstack([np.cumsum(np.ones((6, 3)), axis=0), np.full((6, 3), 6.0)])  # moves, then stops at t = 5
+    stall = _monitor("action-stall", still)
+    assert np.allclose(stall[4:], [0, 0, 0.25, 0.5, 0.75, 1, 1, 1])  # the share of still steps in the window
+    moving_state = np.cumsum(np.ones((12, 3)), axis=0)  # the action stops but the state still moves: no stall
+    assert np.allclose(_monitor("action-stall", still, moving_state)[4:], 0.0)
+
+
+def test_an_action_monitor_refuses_a_window_too_short_for_its_differences():
+    with pytest.raises(ValueError, match="action-jerk needs a window of at least 4 steps, got 3"):
+        make_detector("action-jerk", window=3)
+    with pytest.raises(NotApplicableError, match="learns its dead bands from training successes"):
+        make_detector("action-reversal").fit(make_case(seed=0).failures())

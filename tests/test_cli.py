@@ -129,17 +129,17 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     assert "tri-info" in (out / "leaderboard" / "README.md").read_text()
     second = _script("demo", "--out", str(out), timeout=1200)
     assert second.returncode == 0, second.stdout + second.stderr
-    assert second.stdout.count(" 0 written now") == 3 and "12 already finished" in second.stdout
+    assert second.stdout.count(" 0 written now") == 3 and "18 already finished" in second.stdout
 
     walked = _plugin_walkthrough(out, tmp_path / "fresh")
     assert walked.returncode == 0, walked.stdout + walked.stderr
     text = walked.stdout
-    assert "failbench-example 0.1.0" in text and "action-jerk passes all 13 conformance checks" in text
+    assert "failbench-example 0.1.0" in text and "embedding-jerk passes all 13 conformance checks" in text
     assert "8 cells: 0 already finished, ran 8 (8 ok)" in text
-    assert "action-jerk[smoothing=0.5]" in text  # a swept label prints whole, not eaten as rich markup
+    assert "embedding-jerk[smoothing=0.5]" in text  # a swept label prints whole, not eaten as rich markup
     board = (tmp_path / "fresh" / "leaderboards" / "jerk" / "index.html").read_text()
-    assert "failbench-example" in board and "Action jerk: AUC against its smoothing" in board
-    assert "action-jerk[smoothing=0.5]" in board and "var" in board and "fail-detect" in board
+    assert "failbench-example" in board and "Embedding jerk: AUC against its smoothing" in board
+    assert "embedding-jerk[smoothing=0.5]" in board and "var" in board and "fail-detect" in board
     assert "threshold" in text and "streamed scores equal the offline scores" in text
 
 

@@ -90,14 +90,14 @@ def test_readme_example_plugin_installs_registers_and_conforms(monkeypatch, inst
                  "failbench_example/report.py"):
         assert (DISTS / "example" / path).read_text().strip() in readme, f"README's copy of {path} is stale"
     registry = _registry_with(monkeypatch, installed, "example")
-    entry = registry.entry("detectors", "action-jerk")
+    entry = registry.entry("detectors", "embedding-jerk")
     assert entry.status == "ok" and "failbench-example 0.1.0" in entry.source
-    passed = check_detector(registry.resolve("detectors", "action-jerk"))  # each declared capability checked
+    passed = check_detector(registry.resolve("detectors", "embedding-jerk"))  # each declared capability checked
     assert passed[-4:] == ["check_signals", "check_diagnosis", "check_persistence", "check_fits_on_successes_only"]
-    assert registry.entry("report_sections", "action-jerk-smoothing").status == "ok"
+    assert registry.entry("report_sections", "embedding-jerk-smoothing").status == "ok"
     rollouts = make_synthetic_rollouts(60, seed=0)
     train, test = rollouts.split((0.5, 0.5), seed=0)
-    detector = registry.make("detectors", "action-jerk").fit(train)
+    detector = registry.make("detectors", "embedding-jerk").fit(train)
     scores = [score.max() for score in detector.score(test)]
     assert roc_auc_score(test.labels(), scores) > 0.7
 
@@ -218,7 +218,7 @@ store = "main"
 source = { policy = "a" }
 
 [[detectors]]
-id = "action-jerk"
+id = "embedding-jerk"
 
 [[detectors]]
 id = "var"
@@ -260,21 +260,21 @@ def test_a_changed_plugin_reruns_its_cells_and_only_its_cells(tmp_path, installe
     store.extend(make_synthetic_rollouts(60, seed=0, policy="a", length=(30, 40)))
     matrix, run = tmp_path / "matrix.toml", tmp_path / "run"
     matrix.write_text(STALE_MATRIX)
-    checked = _failbench(installed["example"], "check", "action-jerk")
-    assert checked.returncode == 0 and "action-jerk passes all 13 conformance checks" in checked.stdout
+    checked = _failbench(installed["example"], "check", "embedding-jerk")
+    assert checked.returncode == 0 and "embedding-jerk passes all 13 conformance checks" in checked.stdout
     first = _failbench(installed["example"], "run", str(matrix), "--out", str(run))
     assert first.returncode == 0, first.stdout + first.stderr
     before = _cells(run)
     # what its declarations buy the plugin: signals stored for the dashboard, its diagnosis in the results
-    assert before["action-jerk"]["signal_names"] == ["change_z"]
-    scores = pd.read_parquet(run / "cells" / before["action-jerk"]["cell"] / "scores.parquet")
+    assert before["embedding-jerk"]["signal_names"] == ["change_z"]
+    scores = pd.read_parquet(run / "cells" / before["embedding-jerk"]["cell"] / "scores.parquet")
     assert set(scores["diagnosed_mode"]) <= {"freeze", "unknown"} and scores["signals"].notna().all()
-    drawn = _failbench(installed["example"], "dashboard", str(run), "--detector", "action-jerk", "--out",
+    drawn = _failbench(installed["example"], "dashboard", str(run), "--detector", "embedding-jerk", "--out",
                        str(tmp_path / "dash"))
     assert drawn.returncode == 0 and list((tmp_path / "dash").glob("*.png")), drawn.stdout + drawn.stderr
     auc = before["var"]["metrics"]["0.2"]
     assert f"{auc['auc']:.3f} [{auc['auc_ci'][0]:.3f}, {auc['auc_ci'][1]:.3f}]" in first.stdout  # the AUC table
-    assert before["action-jerk"]["provenance"]["plugin"]["version"] == "0.1.0"
+    assert before["embedding-jerk"]["provenance"]["plugin"]["version"] == "0.1.0"
     assert before["var"]["provenance"]["plugin"]["distribution"] == "failbench"
 
     changed = _negated_example(tmp_path)
@@ -283,7 +283,7 @@ def test_a_changed_plugin_reruns_its_cells_and_only_its_cells(tmp_path, installe
     assert "2 cells: 1 already finished, ran 1 (1 ok)" in second.stdout
     after = _cells(run)  # the 0.1.0 cell is gone, not reported beside the new one
     assert after["var"] == before["var"]
-    new, old = after["action-jerk"], before["action-jerk"]
+    new, old = after["embedding-jerk"], before["embedding-jerk"]
     assert new["cell"] != old["cell"] and new["provenance"]["plugin"]["version"] == "0.2.0"
     assert new["metrics"]["0.2"]["auc"] != old["metrics"]["0.2"]["auc"]
 
@@ -300,8 +300,8 @@ def test_a_changed_plugin_reruns_its_cells_and_only_its_cells(tmp_path, installe
     readme = (tmp_path / "board" / "README.md").read_text()
     assert "`failbench-example` 0.2.0" in readme
     # its report section, through the hook: a table of its own on the board, and none of Tri-Info's
-    assert "## Action jerk: AUC against its smoothing" in readme and "Tri-Info metric sets" not in readme
-    assert (tmp_path / "board" / "report" / "action_jerk_smoothing.csv").exists()
+    assert "## Embedding jerk: AUC against its smoothing" in readme and "Tri-Info metric sets" not in readme
+    assert (tmp_path / "board" / "report" / "embedding_jerk_smoothing.csv").exists()
 
 
 def test_source_hash_follows_the_code_not_its_location(tmp_path, monkeypatch):
@@ -322,7 +322,7 @@ def test_source_hash_follows_the_code_not_its_location(tmp_path, monkeypatch):
 
 def test_provenance_names_the_distribution_and_the_declared_code(monkeypatch, installed):
     registry = _registry_with(monkeypatch, installed, "example")
-    example = registry.entry("detectors", "action-jerk").provenance()
+    example = registry.entry("detectors", "embedding-jerk").provenance()
     assert (example.distribution, example.version) == ("failbench-example", "0.1.0")
     assert example.code == source_hash(["failbench_example"])  # the default: the target's package
     builtin = registry.entry("detectors", "var")

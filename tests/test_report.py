@@ -344,8 +344,8 @@ id = "chance"
 
 
 def test_every_detector_is_measured_against_the_ceiling_and_the_floor(tmp_path):
-    """oracle and chance frame var: the share of their gap var closes, per seed then averaged; both are listed
-    after the detectors a board ranks and get no share of their own."""
+    """oracle and chance frame var: the share of their gap var closes (from the means over seeds); both are
+    listed after the detectors a board ranks and get no share of their own."""
     from harness.leaderboard.views import build_views
     from harness.report import build_tables
 
@@ -360,10 +360,11 @@ def test_every_detector_is_measured_against_the_ceiling_and_the_floor(tmp_path):
     assert results[("var", 0)].reference is None
     auc = {key: result.metrics["0.3"]["auc"] for key, result in results.items()}
     assert all(auc[("oracle", s)] >= 0.9 > auc[("chance", s)] for s in (0, 1))  # a ceiling above the floor
-    shares = [(auc[("var", s)] - auc[("chance", s)]) / (auc[("oracle", s)] - auc[("chance", s)]) for s in (0, 1)]
+    mean = {detector: np.mean([auc[(detector, s)] for s in (0, 1)]) for detector in ("var", "oracle", "chance")}
     report = build_tables(tmp_path / "run", read_stores=False)
     (row,) = report.tables["headroom"].itertuples()
-    assert row.detector == "var" and row.n == 2 and row.closed == pytest.approx(np.mean(shares))
+    assert row.detector == "var" and row.n == 2
+    assert row.closed == pytest.approx((mean["var"] - mean["chance"]) / (mean["oracle"] - mean["chance"]))
     assert row.ceiling_auc == pytest.approx((auc[("oracle", 0)] + auc[("oracle", 1)]) / 2)
     views = build_views(report, {})
     assert list(views.auc().index) == ["var", *sorted(["oracle", "chance"], key=lambda d: -np.mean(

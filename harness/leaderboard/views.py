@@ -125,8 +125,8 @@ class Views:
         headroom = self.headroom(detector, protocol)
         if not headroom.empty:
             sections.append(Section("Share of the ceiling-over-chance gap closed", headroom,
-                                    "(AUC − floor AUC) / (ceiling AUC − floor AUC), mean over seeds: 1 matches the "
-                                    "ceiling (privileged state, not deployable), 0 is chance."))
+                                    "(AUC − floor AUC) / (ceiling AUC − floor AUC), from the means over seeds: 1 "
+                                    "matches the ceiling (privileged state, not deployable), 0 is chance."))
         sections += self.balanced_accuracy("fcp", detector, protocol)
         sections.append(self.calibration("fcp", detector, protocol))
         sections += self.balanced_accuracy("fcp-pointwise", detector, protocol)

@@ -56,9 +56,10 @@ def headroom_table(cells: pd.DataFrame) -> pd.DataFrame:
     − floor), with the ceiling and floor the cells of the reference detectors (``PluginSpec.reference``) run
     under the same protocol and seed, at their defaults where the matrix holds several.
 
-    ``closed`` is the mean over seeds of the per-seed share (``n`` seeds with both references); it is NaN for
-    a seed where the ceiling does not exceed the floor, since there is then no gap to close. 1 means the
-    detector matches the ceiling, 0 the floor. The reference detectors get no row: they are not ranked.
+    ``closed`` is the share computed from the means over the ``n`` seeds where both references ran (a ratio
+    of per-seed shares would explode on a seed whose ceiling barely beats chance); it is NaN where the mean
+    ceiling does not exceed the mean floor, since there is then no gap to close. 1 means the detector matches
+    the ceiling, 0 the floor. The reference detectors get no row: they are not ranked.
     """
     columns = ["protocol_label", "detector", "auc", "ceiling_auc", "floor_auc", "closed", "n"]
     per_cell = one_row_per_cell(cells)
@@ -73,11 +74,11 @@ def headroom_table(cells: pd.DataFrame) -> pd.DataFrame:
     ranked = ranked.dropna(subset=["ceiling_auc", "floor_auc"])
     if ranked.empty:
         return pd.DataFrame(columns=columns)
-    gap = ranked["ceiling_auc"] - ranked["floor_auc"]
-    ranked = ranked.assign(closed=((ranked["auc"] - ranked["floor_auc"]) / gap).where(gap > 0))
     out = ranked.groupby(["protocol_label", "detector"], sort=True).agg(
         auc=("auc", "mean"), ceiling_auc=("ceiling_auc", "mean"), floor_auc=("floor_auc", "mean"),
-        closed=("closed", "mean"), n=("seed", "count")).reset_index()
+        n=("seed", "count")).reset_index()
+    gap = out["ceiling_auc"] - out["floor_auc"]
+    out["closed"] = ((out["auc"] - out["floor_auc"]) / gap).where(gap > 0)
     return out[columns]
 
 

@@ -102,6 +102,15 @@ def _baselines() -> list[PluginSpec]:
         PluginSpec("fail-detect-rnd", fail_detect, requires=("state_emb",), dependencies=torch, ood_params=_SMALL,
                    defaults={"kind": "rnd"}, summary="FAIL-Detect RND on state embedding and action, successes only"),
     ]
+    monitors = "plugins.detectors.action_monitors"
+    specs += [
+        PluginSpec("action-reversal", f"{monitors}:ReversalMonitor", requires=("actions",),
+                   summary="black-box: rate of direction reversals of the executed actions over a window"),
+        PluginSpec("action-jerk", f"{monitors}:JerkMonitor", requires=("actions",),
+                   summary="black-box: RMS third difference (jerk) of the executed actions over a window"),
+        PluginSpec("action-stall", f"{monitors}:StallMonitor", requires=("actions", "obs_state"),
+                   summary="black-box: share of steps in a window where actions and state stay still"),
+    ]
     references = "plugins.detectors.references"
     specs += [
         PluginSpec("oracle", f"{references}:OracleDetector", requires=("obs_state",), dependencies=_DEPS,

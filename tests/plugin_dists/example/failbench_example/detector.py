@@ -9,7 +9,7 @@ from harness.data import RolloutSet
 from harness.detect.diagnosis import Diagnosis
 
 
-class ActionJerk(Detector):
+class EmbeddingJerk(Detector):
     """Running mean of |z| of ‖e_t − e_{t−1}‖ (action embeddings), z-scored against training successes."""
 
     requires = ("action_emb",)
@@ -20,7 +20,7 @@ class ActionJerk(Detector):
         self.smoothing = smoothing
         self.freeze_z = freeze_z
 
-    def fit(self, train: RolloutSet, *, seed: int = 0) -> ActionJerk:
+    def fit(self, train: RolloutSet, *, seed: int = 0) -> EmbeddingJerk:
         self._check_rollouts(train)
         changes = np.concatenate([_changes(rollout.action_emb) for rollout in train.successes()])
         self.mean_, self.std_ = float(changes.mean()), float(changes.std()) + 1e-8
@@ -35,7 +35,7 @@ class ActionJerk(Detector):
     def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
         return [_running_mean(np.abs(z[:, 0]), self.smoothing) for z in self.normalised_signals(rollouts)]
 
-    def calibrate(self, calibration: RolloutSet, *, alpha: float) -> ActionJerk:
+    def calibrate(self, calibration: RolloutSet, *, alpha: float) -> EmbeddingJerk:
         return self  # the diagnosis reads the signal against freeze_z; nothing to calibrate
 
     def diagnose(self, rollouts: RolloutSet) -> list[Diagnosis]:

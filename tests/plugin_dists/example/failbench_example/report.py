@@ -7,11 +7,11 @@ from harness.report.tables import mean_std, one_row_per_cell
 
 
 class SmoothingStudy(ReportSection):
-    detectors = ("action-jerk",)
+    detectors = ("embedding-jerk",)
 
     def tables(self, run: RunTables) -> list[ReportTable]:
         cells = one_row_per_cell(run.cells_of(self.detectors))
         cells = cells.assign(smoothing=cells["params"].map(lambda params: params["smoothing"]))
-        return [ReportTable("action_jerk_smoothing", "Action jerk: AUC against its smoothing",
+        return [ReportTable("embedding_jerk_smoothing", "Embedding jerk: AUC against its smoothing",
                             mean_std(cells, ["protocol_label", "smoothing"], "auc"),
                             "One row per protocol and smoothing the matrix ran.")]

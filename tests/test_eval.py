@@ -68,3 +68,19 @@ def test_evaluate_and_alpha_table_on_separable_scores():
     rows = alpha_table(scores, labels, calibration)
     assert [(r["method"], r["alpha"]) for r in rows[:2]] == [("pointwise", 0.05), ("pointwise", 0.10)]
     assert len(rows) == 8 and all(0 <= r["tnr"] <= 1 for r in rows)
+
+
+def test_binary_auc_is_scikit_learns_roc_auc_with_ties():
+    from sklearn.metrics import roc_auc_score
+
+    from harness.eval import binary_auc
+
+    rng = np.random.default_rng(0)
+    for n in (5, 40, 300):
+        labels = rng.integers(0, 2, n)
+        labels[:2] = [0, 1]
+        scores = np.round(rng.normal(size=n), 1)  # rounded: many ties
+        assert binary_auc(labels, scores) == pytest.approx(roc_auc_score(labels, scores), abs=1e-12)
+    assert np.isnan(binary_auc(np.ones(4), np.arange(4.0)))
+    with pytest.raises(ValueError, match="finite scores"):
+        binary_auc(np.array([0, 1]), np.array([0.1, np.nan]))

@@ -27,6 +27,7 @@ from harness.eval.metrics import (
     auc_max_pooled,
     auc_per_step,
     balanced_accuracy_vs_progress,
+    binary_auc,
     bootstrap_ci,
     calibration_check,
     first_scored_progress,
@@ -41,7 +42,7 @@ from harness.eval.metrics import (
 
 __all__ = [
     "ALPHAS", "PROGRESS_POINTS", "AlarmStats", "CalibrationCheck", "EvalResult", "PairedGap", "alarm_stats",
-    "alpha_table", "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "bootstrap_ci",
+    "alpha_table", "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "binary_auc", "bootstrap_ci",
     "calibration_check", "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std",
     "paired_auc_gap", "task_min_lengths", "truncate_to_task_min_length", "unscored_count",
 ]
@@ -85,7 +86,7 @@ def evaluate(scores: Sequence[np.ndarray], labels: np.ndarray, cp: FunctionalCP,
     ba = balanced_accuracy_vs_progress(alarm_progress, labels, progress_points)
     speaks = first_scored_progress(scores)
     ba = np.where(np.asarray(progress_points) >= speaks - 1e-12, ba, np.nan)  # the curve begins where it can speak
-    ci = bootstrap_ci(lambda idx: auc_max_pooled(pooled[idx, None], labels[idx]), len(labels), n_boot=n_boot,
+    ci = bootstrap_ci(lambda idx: binary_auc(labels[idx], pooled[idx]), len(labels), n_boot=n_boot,
                       seed=seed)
     return EvalResult(auc=auc_max_pooled(scores, labels), auc_ci=ci, auc_per_step=auc_per_step(scores, labels),
                       ba_vs_progress=ba, progress_points=tuple(progress_points),

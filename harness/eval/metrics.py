@@ -29,7 +29,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.metrics import roc_auc_score
 
 PROGRESS_POINTS = tuple(np.round(np.arange(1, 11) / 10, 1))
 ALPHAS = (0.05, 0.10, 0.15, 0.20)
@@ -61,12 +60,26 @@ def first_scored_progress(scores: Sequence[np.ndarray]) -> float:
     return float(min(times)) if times else 1.0
 
 
+def binary_auc(labels: np.ndarray, scores: np.ndarray) -> float:
+    """ROC AUC of finite ``scores`` for labels 1 (failure) and 0: the Mann–Whitney statistic with ties counted
+    one half, equal to scikit-learn's ``roc_auc_score`` at a small fraction of its cost (a cell's bootstrap
+    computes it thousands of times); NaN when only one class is present."""
+    from scipy.stats import rankdata
+
+    labels, scores = np.asarray(labels) == 1, np.asarray(scores, dtype=np.float64)
+    if not np.isfinite(scores).all():
+        raise ValueError("binary_auc needs finite scores; pool or drop unscored steps first")
+    positives = int(labels.sum())
+    negatives = len(labels) - positives
+    if positives == 0 or negatives == 0:
+        return float("nan")
+    ranks = rankdata(scores)
+    return float((ranks[labels].sum() - positives * (positives + 1) / 2) / (positives * negatives))
+
+
 def auc_max_pooled(scores: Sequence[np.ndarray], labels: np.ndarray) -> float:
     """ROC AUC of each rollout's maximum scored value; NaN when only one class is present."""
-    labels = np.asarray(labels)
-    if len(np.unique(labels)) < 2:
-        return float("nan")
-    return float(roc_auc_score(labels, max_pooled(scores)))
+    return binary_auc(labels, max_pooled(scores))
 
 
 def auc_per_step(scores: Sequence[np.ndarray], labels: np.ndarray) -> float:
@@ -74,9 +87,7 @@ def auc_per_step(scores: Sequence[np.ndarray], labels: np.ndarray) -> float:
     values = [np.asarray(s, dtype=np.float64) for s in scores]
     y = np.concatenate([np.full(np.isfinite(v).sum(), label) for v, label in zip(values, np.asarray(labels))])
     x = np.concatenate([v[np.isfinite(v)] for v in values]) if values else np.empty(0)
-    if len(np.unique(y)) < 2:
-        return float("nan")
-    return float(roc_auc_score(y, x))
+    return binary_auc(y, x)
 
 
 @dataclass(frozen=True)

@@ -64,8 +64,6 @@ def binary_auc(labels: np.ndarray, scores: np.ndarray) -> float:
     """ROC AUC of finite ``scores`` for labels 1 (failure) and 0: the Mann–Whitney statistic with ties counted
     one half, equal to scikit-learn's ``roc_auc_score`` at a small fraction of its cost (a cell's bootstrap
     computes it thousands of times); NaN when only one class is present."""
-    from scipy.stats import rankdata
-
     labels, scores = np.asarray(labels) == 1, np.asarray(scores, dtype=np.float64)
     if not np.isfinite(scores).all():
         raise ValueError("binary_auc needs finite scores; pool or drop unscored steps first")
@@ -73,7 +71,8 @@ def binary_auc(labels: np.ndarray, scores: np.ndarray) -> float:
     negatives = len(labels) - positives
     if positives == 0 or negatives == 0:
         return float("nan")
-    ranks = rankdata(scores)
+    _, tied, counts = np.unique(scores, return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2.0)[tied]  # the average rank of each group of equal scores
     return float((ranks[labels].sum() - positives * (positives + 1) / 2) / (positives * negatives))
 
 

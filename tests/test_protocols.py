@@ -334,8 +334,7 @@ def test_each_stage_of_a_cell_runs_alone(workspace, tmp_path):
     matrix = _one_cell_matrix(workspace, tmp_path, 'name = "id-a"\nkind = "in-domain"',
                               'id = "var"\nparams = { window = 10, hidden_size = 8, epochs = 1 }')
     (cell,) = expand(matrix)
-    run = CellRun(cell, RolloutStore(workspace / "store").read(), dict(cell.params),
-                  new_result(cell, "key", None, "id-a"))
+    run = CellRun(cell, RolloutStore(workspace / "store").read(), new_result(cell, "key", None, "id-a"))
     split_stage(run)
     assert run.result.sizes["test"] == len(run.split.test) and run.detector is None
     fit_stage(run)

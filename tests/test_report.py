@@ -363,7 +363,7 @@ def test_every_detector_is_measured_against_the_ceiling_and_the_floor(tmp_path):
     mean = {detector: np.mean([auc[(detector, s)] for s in (0, 1)]) for detector in ("var", "oracle", "chance")}
     report = build_tables(tmp_path / "run", read_stores=False)
     (row,) = report.tables["headroom"].itertuples()
-    assert row.detector == "var" and row.n == 2
+    assert row.detector == "var" and row.n == 2 and not row.above_ceiling
     assert row.closed == pytest.approx((mean["var"] - mean["chance"]) / (mean["oracle"] - mean["chance"]))
     assert row.ceiling_auc == pytest.approx((auc[("oracle", 0)] + auc[("oracle", 1)]) / 2)
     views = build_views(report, {})

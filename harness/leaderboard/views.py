@@ -126,7 +126,9 @@ class Views:
         if not headroom.empty:
             sections.append(Section("Share of the ceiling-over-chance gap closed", headroom,
                                     "(AUC − floor AUC) / (ceiling AUC − floor AUC), from the means over seeds: 1 "
-                                    "matches the ceiling (privileged state, not deployable), 0 is chance."))
+                                    "matches the ceiling (privileged state, not deployable), 0 is chance; above 1 the "
+                                    "detector beats the ceiling, which then is none (see the report's headroom "
+                                    "table, above_ceiling)."))
         sections += self.balanced_accuracy("fcp", detector, protocol)
         sections.append(self.calibration("fcp", detector, protocol))
         sections += self.balanced_accuracy("fcp-pointwise", detector, protocol)

@@ -104,7 +104,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
     as the cell's key holds them) is recorded in the result.
     """
     result = new_result(cell, key, provenance, cell.protocol.protocol().label(rollouts))
-    run = CellRun(cell, rollouts, result.params, result)
+    run = CellRun(cell, rollouts, result)
     cache = default_cache()
     lookups = (cache.hits, cache.misses)
     stage = STAGES[0][0]
@@ -141,7 +141,6 @@ class CellRun:
 
     cell: Cell
     rollouts: RolloutSet
-    params: dict[str, Any]
     result: CellResult
     columns: dict[str, list[Any]] = field(default_factory=dict)
     split: Split | None = None
@@ -178,7 +177,7 @@ def fit_stage(run: CellRun) -> None:
     from harness import make_detector
 
     started = time.perf_counter()
-    run.detector = make_detector(run.cell.detector_id, **run.params)
+    run.detector = make_detector(run.cell.detector_id, **run.result.params)
     run.capabilities = capabilities_of(run.detector)
     run.result.resolved_params = run.detector.get_params()
     check_training_outcomes(run.split.train, run.capabilities.fit_outcomes, run.cell.detector_label)
@@ -231,17 +230,22 @@ def evaluate_stage(run: CellRun) -> None:
 
 def diagnose_stage(run: CellRun) -> None:
     """Each test rollout's diagnosed mode and normalised signals, for detectors that declare them."""
-    test = run.split.test
-    first_alpha = next(iter(run.thresholds[HEADLINE_METHOD]))
-    run.columns["diagnosed_mode"] = _diagnoses(run.detector, run.split.calibration, test, first_alpha)
-    run.columns["signals"] = _signals(run.detector, test)
+    test, detector = run.split.test, run.detector
+    run.columns["diagnosed_mode"] = [None] * len(test)
+    run.columns["signals"] = [None] * len(test)
+    if run.capabilities.diagnosis:
+        detector.calibrate(run.split.calibration, alpha=next(iter(run.thresholds[HEADLINE_METHOD])))
+        run.columns["diagnosed_mode"] = [diagnosis.mode for diagnosis in detector.diagnose(test)]
     if run.capabilities.signals:
-        run.result.signal_names = list(run.detector.signal_names)
+        run.columns["signals"] = list(detector.normalised_signals(test))
+        run.result.signal_names = list(detector.signal_names)
 
 
 def time_stage(run: CellRun) -> None:
-    """The median cost of one online monitor update, for detectors that declare a streaming monitor."""
-    run.result.timings["monitor_step_us"] = _monitor_step_us(run.detector, run.calibration.load()[0])
+    """The median cost of one online monitor update, for detectors that declare a streaming monitor (None
+    for the others)."""
+    run.result.timings["monitor_step_us"] = (_monitor_step_us(run.detector, run.calibration[0])
+                                             if run.capabilities.streaming else None)
 
 
 #: A cell's stages, in order: each a function of the :class:`CellRun`, testable alone.
@@ -288,19 +292,8 @@ def check_training_outcomes(train: RolloutSet, needs: str, detector: str) -> Non
                                  f"({len(train)} episodes)")
 
 
-def _diagnoses(detector: Any, calibration: RolloutSet, test: RolloutSet, alpha: float) -> list[str | None]:
-    """Each test rollout's diagnosed mode, for detectors that declare ``diagnosis``; else None each."""
-    if not capabilities_of(detector).diagnosis:
-        return [None] * len(test)
-    detector.calibrate(calibration, alpha=alpha)
-    return [diagnosis.mode for diagnosis in detector.diagnose(test)]
-
-
-def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
-    """Median cost of one online monitor update over a rollout of a training policy (µs); None without a
-    declared streaming monitor."""
-    if not capabilities_of(detector).streaming:
-        return None
+def _monitor_step_us(detector: Any, rollout: Rollout) -> float:
+    """Median cost of one online monitor update over a rollout of a training policy (µs)."""
     monitor = detector.monitor(source=rollout.info().source)
     costs = []
     for record in step_records(rollout):
@@ -308,14 +301,6 @@ def _monitor_step_us(detector: Any, rollout: Rollout) -> float | None:
         monitor.update(record)
         costs.append(time.perf_counter_ns() - started)
     return float(np.median(costs)) / 1e3
-
-
-def _signals(detector: Any, test: RolloutSet) -> list[np.ndarray | None]:
-    """Each test rollout's normalised signals (T, m) for detectors that declare ``signals`` (the dashboard's
-    panels)."""
-    if not capabilities_of(detector).signals:
-        return [None] * len(test)
-    return list(detector.normalised_signals(test))
 
 
 def _tasks(rollouts: RolloutSet) -> list[str]:

@@ -59,9 +59,12 @@ def headroom_table(cells: pd.DataFrame) -> pd.DataFrame:
     ``closed`` is the share computed from the means over the ``n`` seeds where both references ran (a ratio
     of per-seed shares would explode on a seed whose ceiling barely beats chance); it is NaN where the mean
     ceiling does not exceed the mean floor, since there is then no gap to close. 1 means the detector matches
-    the ceiling, 0 the floor. The reference detectors get no row: they are not ranked.
+    the ceiling, 0 the floor. ``above_ceiling`` flags a detector whose mean AUC beats the ceiling's: there the
+    reference is no ceiling (a small test set, or failures that show in the detector's signal before the
+    privileged state), and the row needs explaining before it is published. The reference detectors get no
+    row: they are not ranked.
     """
-    columns = ["protocol_label", "detector", "auc", "ceiling_auc", "floor_auc", "closed", "n"]
+    columns = ["protocol_label", "detector", "auc", "ceiling_auc", "floor_auc", "closed", "above_ceiling", "n"]
     per_cell = one_row_per_cell(cells)
     references = per_cell.dropna(subset=["reference"])
     if references.empty:
@@ -79,6 +82,7 @@ def headroom_table(cells: pd.DataFrame) -> pd.DataFrame:
         n=("seed", "count")).reset_index()
     gap = out["ceiling_auc"] - out["floor_auc"]
     out["closed"] = ((out["auc"] - out["floor_auc"]) / gap).where(gap > 0)
+    out["above_ceiling"] = out["auc"] > out["ceiling_auc"]
     return out[columns]
 
 

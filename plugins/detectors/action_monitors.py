@@ -90,6 +90,10 @@ class ActionMonitor(Detector):
         """The per-step arrays a window slices: the monitored actions (and, for the stall, the states)."""
         return (self.actions_of(rollout.actions),)
 
+    def step_arrays(self, record: StepRecord) -> tuple[np.ndarray, ...]:
+        """One step of :meth:`_windows`'s arrays, from a streamed record."""
+        return (self.actions_of(record.action),)
+
     @abc.abstractmethod
     def window_score(self, actions: np.ndarray, *rest: np.ndarray) -> float:
         """The score of one full window of W actions (W x A), and the other arrays :meth:`_windows` gives."""
@@ -148,6 +152,11 @@ class StallMonitor(ActionMonitor):
     def _windows(self, rollout: Any) -> tuple[np.ndarray, ...]:
         return self.actions_of(rollout.actions), np.asarray(rollout.obs_state, dtype=np.float64)
 
+    def step_arrays(self, record: StepRecord) -> tuple[np.ndarray, ...]:
+        if record.obs_state is None:
+            raise ValueError("action-stall reads the state change: the step record has no obs_state")
+        return self.actions_of(record.action), np.asarray(record.obs_state, dtype=np.float64)
+
     def window_score(self, actions: np.ndarray, *rest: np.ndarray) -> float:
         (states,) = rest
         action_change = np.linalg.norm(np.diff(actions, axis=0), axis=1)
@@ -167,19 +176,13 @@ class _MonitorStream:
 
     def __init__(self, detector: ActionMonitor) -> None:
         self._detector = detector
-        self._stall = isinstance(detector, StallMonitor)
         self.reset()
 
     def reset(self) -> None:
         self._steps: deque[tuple[np.ndarray, ...]] = deque(maxlen=self._detector.window)
 
     def update(self, record: StepRecord) -> float:
-        step = (self._detector.actions_of(record.action),)
-        if self._stall:
-            if record.obs_state is None:
-                raise ValueError("action-stall reads the state change: the step record has no obs_state")
-            step += (np.asarray(record.obs_state, dtype=np.float64),)
-        self._steps.append(step)
+        self._steps.append(self._detector.step_arrays(record))
         if len(self._steps) < self._detector.window:
             return float("nan")
         return self._detector.window_score(*(np.stack(column) for column in zip(*self._steps)))

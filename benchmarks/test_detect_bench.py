@@ -1,11 +1,18 @@
-"""Speed of the detection pipeline.
+"""Speed of the detection pipeline, and of the ACT step it is meant to cost a fraction of.
 
-* ``monitor-step``: one online step of a fitted tri-info detector: projection, the three streaming
-  estimators, three GRU steps at hidden 256, fusion and the threshold lookup. Goal: <= 0.25 ms median
-  for estimators + GRUs + fusion + threshold; the variants show what the projection adds (embeddings of
-  256 dims for the VAE, as from ACT).
+Run on one core: ``OMP_NUM_THREADS=1 taskset -c 1 .venv/bin/python -m pytest benchmarks/test_detect_bench.py
+--benchmark-only`` (the fit group takes about half an hour; ``-k "not fit"`` leaves it out).
+
+* ``monitor-step``: one online step of a fitted tri-info detector at hidden 256: projection, the three
+  streaming estimators, three GRU steps, fusion and the alarm lookup, for each projection (raw 7-d inputs;
+  PCA and the default VAE of 256-d embeddings, as from ACT). Goal: <= 100 us with the VAE, <= 60 us without
+  a projection.
+* ``act-step``: one ``policy.act(obs)`` of a default-size LeRobot ACT (dim_model 256, chunk 20), queried
+  every step with temporal ensembling (the collection default), on PyBullet pick: the reference the
+  monitor is compared to (goal: the monitor costs at most a fifth of it).
 * ``gru-epoch``: one training epoch over 300k steps (1,000 sequences x 300) at hidden 32 and 256.
-  Goal: <= 20 s at hidden 32.
+* ``tri-info-fit``: a default ``tri-info`` fit (VAE, hidden 256, 50 epochs) on 300 rollouts x 400 steps of
+  256-d embeddings (goal: <= 3 minutes on 2 cores), one round.
 """
 
 from __future__ import annotations
@@ -13,9 +20,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import harness
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.gru import SignalGRU
 from plugins.detectors.info import TriInfoDetector
+from plugins.policies.training import train_policy
 
 
 def _fitted(projection: str, embedding: int) -> tuple[TriInfoDetector, object]:
@@ -40,8 +49,25 @@ def test_monitor_step(benchmark, projection, embedding):
         t = 40 + next(steps) % (rollout.length - 40)
         return monitor.step(rollout.state_emb[t], rollout.action_emb[t])
 
-    result = benchmark.pedantic(step, rounds=2000, iterations=1, warmup_rounds=50)
+    result = benchmark.pedantic(step, rounds=5000, iterations=1, warmup_rounds=100)
     assert np.isfinite(result.score)
+
+
+@pytest.mark.benchmark(group="act-step")
+def test_act_policy_step(benchmark, tmp_path):
+    import torch
+
+    torch.set_num_threads(1)
+    env_id = "pybullet:pick_cube"
+    train_policy("lerobot-act", env_id, tmp_path / "act", demos=2, steps=1)
+    env = harness.make_env(env_id, seed=0, terminate_on_success=False)
+    policy = harness.make_policy("lerobot-act", checkpoint=tmp_path / "act", env=env)
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    for _ in range(25):  # past the warm-up of the ensemble
+        policy.act(obs)
+    action = benchmark.pedantic(lambda: policy.act(obs), rounds=500, iterations=1, warmup_rounds=10)
+    assert np.isfinite(action).all()
 
 
 @pytest.mark.benchmark(group="gru-epoch")
@@ -53,3 +79,10 @@ def test_gru_training_epoch_300k_steps(benchmark, hidden):
     gru = benchmark.pedantic(lambda: SignalGRU(hidden_size=hidden, epochs=1, batch_size=16).fit(sequences, labels),
                              rounds=2, iterations=1)
     assert len(gru.history_["loss"]) == 1
+
+
+@pytest.mark.benchmark(group="tri-info-fit")
+def test_default_tri_info_fit_300_rollouts_of_400_steps(benchmark):
+    train = make_synthetic_rollouts(300, seed=0, length=(400, 400), state_emb_dim=256, action_emb_dim=256)
+    detector = benchmark.pedantic(lambda: TriInfoDetector().fit(train, seed=0), rounds=1, iterations=1)
+    assert set(detector.grus_) == set(detector.signal_names)

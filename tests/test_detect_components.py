@@ -69,12 +69,14 @@ def test_min_updates_raises_the_epochs_of_a_small_training_set_only():
 
 
 def test_stepper_equals_batch_and_state_round_trips():
+    """The stepper's single-precision products keep it within 1e-6 of the float64 batch (observed: ~1e-9)."""
     sequences, labels = _sequences(12)
     grus = [SignalGRU(hidden_size=16, epochs=3).fit(sequences, labels, seed=s) for s in range(2)]
     stepper = StackedGRUStepper(grus)
     streamed = np.array([stepper.step(np.array([x, x])) for x in sequences[0]])
     batch = np.stack([g.predict_proba(sequences[:1])[0] for g in grus], axis=1)
-    np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-6)
+    assert not np.array_equal(streamed, batch)  # it is the single-precision path, not a float64 copy
     rebuilt = SignalGRU.from_state_dict(grus[0].state_dict())
     np.testing.assert_array_equal(rebuilt.predict_proba(sequences[:2])[1], grus[0].predict_proba(sequences[:2])[1])
 
@@ -106,7 +108,7 @@ def test_gru_nan_steps_are_unscored_and_leave_the_loss_and_the_rest_unchanged():
         zeroed, labels, seed=0).history_["loss"]
     stepper = StackedGRUStepper([gru])
     streamed = np.array([stepper.step(np.array([x]))[0] for x in sequences[1]])
-    np.testing.assert_allclose(streamed, scores[1], rtol=0, atol=1e-9, equal_nan=True)
+    np.testing.assert_allclose(streamed, scores[1], rtol=0, atol=1e-6, equal_nan=True)
 
 
 def test_fusion_subsets_are_exact_without_retraining():

@@ -81,12 +81,12 @@ def test_metric_selection_and_order():
 @pytest.mark.parametrize("frozen", [None, 40])
 @pytest.mark.parametrize("warmup", ["full", "grow"])
 def test_streaming_equals_batch_at_every_step(frozen, warmup):
+    """Bit for bit, through 70 slides of the window's distance bands and, with a frozen stretch, jittered ties."""
     states, actions = trajectory(steps=90, frozen=frozen)
     batch = windowed_metrics(states, actions, window=20, k=4, warmup=warmup)
     stream = WindowedMetrics(window=20, k=4, warmup=warmup)
     streamed = np.array([stream.update(s, a) for s, a in zip(states, actions)])
-    np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-9)
-    assert np.array_equal(np.isnan(streamed), np.isnan(batch))
+    np.testing.assert_array_equal(streamed, batch)
     stream.reset()
     again = np.array([stream.update(s, a) for s, a in zip(states, actions)])
     np.testing.assert_array_equal(again, streamed)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pytest
 import torch
 from torch import nn
 
@@ -21,3 +22,29 @@ def test_numpy_layers_match_torch_even_where_exp_would_overflow():
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         assert np.allclose(nets.run(nets.numpy_layers(model), x), expected, atol=1e-12)
+
+
+def test_single_mlp_matches_torch_in_float32_and_gives_each_row_the_same_bits_in_any_batch():
+    """The compiled copy the VAE projection uses: float32 products, and batch equal to row by row exactly."""
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(40, 50), nn.LayerNorm(50), nn.LeakyReLU(0.2), nn.Dropout(0.3),
+                          nn.Linear(50, 21), nn.ReLU(), nn.Linear(21, 7)).eval()
+    x = np.random.default_rng(1).uniform(size=(30, 40))
+    mlp = nets.SingleMLP(model)
+    batch = mlp(x)
+    with torch.no_grad():
+        expected = model.double()(torch.from_numpy(x)).numpy()
+    np.testing.assert_allclose(batch, expected, rtol=0, atol=1e-5 * np.abs(expected).max())
+    assert not np.allclose(batch, expected, rtol=0, atol=1e-12)  # it is the float32 path
+    for row in range(len(x)):
+        assert np.array_equal(mlp(x[row:row + 1])[0], batch[row])
+    assert np.array_equal(nets.SingleMLP(model[:4], model[4:])(x), batch)  # several modules chain
+
+
+def test_single_mlp_refuses_what_it_cannot_run():
+    with pytest.raises(TypeError, match="SiLU"):
+        nets.SingleMLP(nn.Sequential(nn.Linear(3, 4), nn.SiLU()))
+    with pytest.raises(ValueError, match="Linear expects 5 inputs after a layer of 4"):
+        nets.SingleMLP(nn.Linear(3, 4), nn.Linear(5, 2))
+    with pytest.raises(ValueError, match=r"shape \(n, 3\)"):
+        nets.SingleMLP(nn.Linear(3, 4))(np.zeros((2, 4)))

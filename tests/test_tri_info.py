@@ -87,6 +87,28 @@ def test_signals_can_be_dropped_at_fusion_time(trained, data):
         trained.with_fusion(("h_s",))
 
 
+def test_single_precision_monitor_agrees_with_offline_scores_at_the_benchmarked_size():
+    """The monitor's float32 products (GRUs at hidden 256, the VAE of 256-d embeddings) stay within 1e-5 of the
+    float64 offline score at every step, and the alarm steps are the same."""
+    sizes = dict(length=(70, 90), state_emb_dim=256, action_emb_dim=256)
+    train = make_synthetic_rollouts(10, seed=7, **sizes)
+    calibration = make_synthetic_rollouts(8, seed=8, failure_rate=0.0, id_prefix="cal", **sizes)
+    detector = TriInfoDetector(hidden_size=256, epochs=2, vae_epochs=2).fit(train, seed=0).calibrate(
+        calibration, alpha=0.2)
+    rollouts = RolloutSet([*train, *calibration])
+    offline = detector.score(rollouts)
+    worst = 0.0
+    for rollout, expected in zip(rollouts, offline):
+        monitor = detector.monitor(horizon=rollout.length)
+        results = [monitor.step(rollout.state_emb[t], rollout.action_emb[t]) for t in range(rollout.length)]
+        streamed = np.array([r.score for r in results])
+        assert np.array_equal(np.isnan(streamed), np.isnan(expected))
+        worst = max(worst, float(np.nanmax(np.abs(streamed - expected))))
+        first = next((t for t, r in enumerate(results) if r.alarm), None)
+        assert first == detector.cp_.alarm_step(expected)
+    assert 0 < worst <= 1e-5
+
+
 def test_vae_projection_monitor_and_persistence(tmp_path):
     train = make_synthetic_rollouts(24, seed=5, length=(30, 50), id_prefix="small", **{
         k: v for k, v in PLANTED.items() if k != "length"})

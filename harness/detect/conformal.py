@@ -209,11 +209,15 @@ class FunctionalCP:
             raise NotFittedError("FunctionalCP is not fitted yet: call fit(calibration success scores) first")
         return np.interp(progress, self.grid_, self.threshold_)
 
+    def alarm_bound(self, progress: np.ndarray | float) -> np.ndarray:
+        """The value a score must exceed at ``progress`` to alarm: θ plus the tie tolerance."""
+        threshold = self.threshold(progress)
+        return threshold + TIE_TOLERANCE * np.maximum(1.0, np.abs(threshold))
+
     def exceeds(self, scores: np.ndarray | float, progress: np.ndarray | float) -> np.ndarray | bool:
         """Whether ``scores`` at normalised times ``progress`` are above θ (beyond the tie tolerance); NaN never is."""
-        threshold = self.threshold(progress)
         with np.errstate(invalid="ignore"):
-            return np.asarray(scores) > threshold + TIE_TOLERANCE * np.maximum(1.0, np.abs(threshold))
+            return np.asarray(scores) > self.alarm_bound(progress)
 
     def alarm_step(self, scores: np.ndarray) -> int | None:
         """The first step whose score is above θ, or None."""

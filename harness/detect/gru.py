@@ -37,9 +37,10 @@ unregularised GRU (hidden 32, rate 1e-2, no weight decay or dropout, 150
 epochs; ``benchmarks/suites/gru_fit_check.py``) fits diffusion ManiSkill's
 signals but not two of act ManiSkill's (see leaderboards/v1/floor-study).
 
-Training runs in float32. Inference runs in float64 (a copy of the weights),
-batched or one step at a time (:class:`StackedGRUStepper`); the two agree to
-about 1e-12, which is what lets an online monitor reproduce offline scores.
+Training runs in float32. Batch inference runs in float64 (a copy of the
+weights); one step at a time (:class:`StackedGRUStepper`, the online
+monitor's path) runs its matrix products in float32, and agrees with the
+batch to about 1e-7.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from typing import Any, Self
 import numba
 import numpy as np
 
+from harness import simd
 from harness.errors import NotFittedError
 
 
@@ -266,10 +268,15 @@ class StackedGRUStepper:
     """Steps several fitted SignalGRUs (same hidden size, input dimension 1) at once, carrying their hidden states.
 
     A compiled kernel follows torch's GRU equations (gates r, z, n in that
-    order). The weights are stored as float32, which they are exactly (the
-    models train in float32), and every product and sum runs in float64, so
-    the results agree with :meth:`SignalGRU.predict_proba` to about 1e-15
-    while a step reads half the memory that float64 weights would need.
+    order) in single precision: the weights are float32, which they are
+    exactly (the models train in float32), and so are the two matrix-vector
+    products of a step (hidden-to-gates and the head's first layer), which
+    are nine tenths of its arithmetic and all of its memory traffic; the gate
+    nonlinearities and the hidden state stay float64. The probabilities then
+    agree with :meth:`SignalGRU.predict_proba` (float64) to about 1e-7
+    (``tests/test_detect_components.py`` holds them to 1e-5), at a third of
+    the float64 step's time: at hidden 256 a step reads 2.75 MB of weights,
+    more than a core's L2 cache, so its speed is the L3 cache's bandwidth.
     """
 
     def __init__(self, grus: Sequence[SignalGRU]) -> None:
@@ -289,48 +296,57 @@ class StackedGRUStepper:
         self._head_1_bias = stacked(lambda m: m.head[0].bias)
         self._head_2 = stacked(lambda m: m.head[3].weight[0])
         self._head_2_bias = stacked(lambda m: m.head[3].bias[0])
+        self._gates = np.empty((len(models), 3 * self._hidden_size), dtype=np.float32)
+        self._activations = np.empty((len(models), self._head_1.shape[1]), dtype=np.float32)
+        self._scratch = np.empty(7 * self._hidden_size)
         self.reset()
 
     def reset(self) -> None:
         self._hidden = np.zeros((len(self._w_ih), self._hidden_size))
+        self._hidden_single = np.zeros((len(self._w_ih), self._hidden_size), dtype=np.float32)
 
     def step(self, x: np.ndarray | float) -> np.ndarray:
         """Advance every GRU by one step with its input ``x[i]``; return each P(failure), NaN where ``x[i]`` is NaN."""
         out = np.empty(len(self._w_ih))
-        x = np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64)
-        unscored = np.isnan(x)
-        _gru_step(np.where(unscored, 0.0, x), self._w_ih, self._b_ih, self._w_hh, self._b_hh, self._head_1,
-                  self._head_1_bias, self._head_2, self._head_2_bias, self._hidden, out)
-        out[unscored] = np.nan
+        _gru_step(np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64), self._w_ih, self._b_ih, self._w_hh,
+                  self._b_hh, self._head_1, self._head_1_bias, self._head_2, self._head_2_bias, self._hidden,
+                  self._hidden_single, self._gates, self._activations, self._scratch, out)
         return out
 
 
-@numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract"})
-def _dot(weights: np.ndarray, row: int, vector: np.ndarray) -> float:
-    total = 0.0
-    for j in range(vector.shape[0]):
-        total += np.float64(weights[row, j]) * vector[j]
-    return total
-
-
-@numba.njit(nogil=True, cache=True)
+@numba.njit(nogil=True, cache=True, error_model="numpy")
 def _gru_step(x: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray, b_hh: np.ndarray,
               head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray, head_2_bias: np.ndarray,
-              hidden: np.ndarray, out: np.ndarray) -> None:
+              hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray, activations: np.ndarray,
+              scratch: np.ndarray, out: np.ndarray) -> None:
+    """One step of every GRU and its head; a NaN input (an unscored step) is fed as 0 and gives NaN.
+
+    ``scratch`` holds 7 × hidden float64 values: the gates' pre-activations, their values and
+    :mod:`harness.simd`'s work space, kept apart so that every elementwise loop vectorises.
+    """
     signals, size = hidden.shape
-    gates_h = np.empty(3 * size)
+    pre = scratch[:2 * size]
+    rz = scratch[2 * size:4 * size]
+    work = scratch[4 * size:6 * size]
+    new = scratch[6 * size:7 * size]
     for g in range(signals):
-        h = hidden[g].copy()
-        for row in range(3 * size):
-            gates_h[row] = _dot(w_hh[g], row, h) + b_hh[g, row]
+        unscored = math.isnan(x[g])
+        value = 0.0 if unscored else x[g]
+        simd.matvec(w_hh[g], hidden_single[g], gates[g])
+        for i in range(2 * size):
+            pre[i] = w_ih[g, i] * value + b_ih[g, i] + (gates[g, i] + b_hh[g, i])
+        simd.sigmoid(pre, rz, work)
         for i in range(size):
-            r = 1.0 / (1.0 + math.exp(-(w_ih[g, i] * x[g] + b_ih[g, i] + gates_h[i])))
-            u = 1.0 / (1.0 + math.exp(-(w_ih[g, size + i] * x[g] + b_ih[g, size + i] + gates_h[size + i])))
-            n = math.tanh(w_ih[g, 2 * size + i] * x[g] + b_ih[g, 2 * size + i] + r * gates_h[2 * size + i])
-            hidden[g, i] = n + u * (h[i] - n)
+            pre[i] = w_ih[g, 2 * size + i] * value + b_ih[g, 2 * size + i] + rz[i] * (gates[g, 2 * size + i]
+                                                                                   + b_hh[g, 2 * size + i])
+        simd.tanh(pre[:size], new, work[:size])
+        for i in range(size):
+            hidden[g, i] = new[i] + rz[size + i] * (hidden[g, i] - new[i])
+            hidden_single[g, i] = hidden[g, i]
+        simd.matvec(head_1[g], hidden_single[g], activations[g])
         logit = head_2_bias[g]
         for row in range(head_1.shape[1]):
-            activation = _dot(head_1[g], row, hidden[g]) + head_1_bias[g, row]
+            activation = activations[g, row] + head_1_bias[g, row]
             if activation > 0.0:
                 logit += head_2[g, row] * activation
-        out[g] = 1.0 / (1.0 + math.exp(-logit))
+        out[g] = math.nan if unscored else 1.0 / (1.0 + math.exp(-logit))

@@ -228,17 +228,29 @@ class SignalFusionDetector(Detector):
 
 
 class SignalMonitor:
-    """Online counterpart of :meth:`SignalFusionDetector.score`: same numbers, one step at a time."""
+    """Online counterpart of :meth:`SignalFusionDetector.score`: the same numbers, one step at a time.
+
+    Everything a step needs that does not depend on the step is prepared here, once: the scaler's statistics,
+    the fused columns and, with a horizon, θ and its alarm bound at every step. A step is then the signal
+    stream, a few array operations, one compiled call for the GRUs, and two lookups.
+    """
 
     def __init__(self, detector: SignalFusionDetector, stream: Any, horizon: int | None) -> None:
-        self._detector = detector
+        self._names = detector.signal_names
         self._stream = stream
         self._grus = StackedGRUStepper([detector.grus_[name] for name in detector.signal_names])
         self._mean, self._std = detector.fusion_.statistics(detector.fuse)
         self._columns = [detector.signal_names.index(s) for s in (detector.fuse or detector.signal_names)]
-        self._cp: FunctionalCP | None = getattr(detector, "cp_", None)
+        self._center, self._scale = detector.scaler_.center_, detector.scaler_.scale_
+        self._clip = detector.scaler_.clip
         self._diagnoser: ModeDiagnoser | None = getattr(detector, "diagnoser_", None)
         self.horizon = horizon
+        cp: FunctionalCP | None = getattr(detector, "cp_", None)
+        self._progress = self._thresholds = self._bounds = None
+        if horizon and horizon > 1:
+            self._progress = np.minimum(np.arange(horizon) / (horizon - 1), 1.0)
+            if cp is not None:
+                self._thresholds, self._bounds = cp.threshold(self._progress), cp.alarm_bound(self._progress)
         self.reset()
 
     def reset(self) -> None:
@@ -256,19 +268,23 @@ class SignalMonitor:
         return self._advance(record, {}).score
 
     def _advance(self, record: StepRecord, extra: dict[str, np.ndarray]) -> StepResult:
-        detector = self._detector
-        raw = self._stream.update(record, extra)
-        z = detector.scaler_.transform(raw, clipped=False)
-        probabilities = self._grus.step(detector.scaler_.transform(raw))
-        p_fail = float(probabilities[self._columns].mean())
+        z = (self._stream.update(record, extra) - self._center) / self._scale
+        clipped = z if self._clip is None else np.minimum(np.maximum(z, -self._clip), self._clip)
+        p_fail = float(self._grus.step(clipped)[self._columns].sum()) / len(self._columns)
         score = (p_fail - self._mean) / self._std
-        progress = min(self._t / (self.horizon - 1), 1.0) if self.horizon and self.horizon > 1 else None
-        threshold = float(self._cp.threshold(progress)) if self._cp is not None and progress is not None else np.nan
-        alarm = bool(self._cp is not None and progress is not None and self._cp.exceeds(score, progress))
+        progress = threshold = None
+        alarm = False
+        if self._progress is not None:
+            at = min(self._t, len(self._progress) - 1)
+            progress = float(self._progress[at])
+            if self._bounds is not None:
+                threshold = float(self._thresholds[at])
+                alarm = bool(score > self._bounds[at])
         self._alarmed |= alarm
         self._t += 1
-        return StepResult(p_fail=p_fail, score=float(score), threshold=threshold, alarm=alarm, alarmed=self._alarmed,
-                          names=detector.signal_names, z=z, progress=progress, diagnoser=self._diagnoser)
+        return StepResult(p_fail=p_fail, score=score, threshold=np.nan if threshold is None else threshold,
+                          alarm=alarm, alarmed=self._alarmed, names=self._names, z=z, progress=progress,
+                          diagnoser=self._diagnoser)
 
 
 def resolve_source(requested: str | None, names: Mapping[str, str]) -> str:

@@ -198,10 +198,9 @@ class StreamingSignals:
         self._estimators.reset()
 
     def update(self, record: StepRecord, extra: dict[str, np.ndarray]) -> np.ndarray:
-        missing = [name for name in self._extra_fields if name not in extra]
-        if missing:
+        if self._extra_fields and any(name not in extra for name in self._extra_fields):
+            missing = [name for name in self._extra_fields if name not in extra]
             raise ValueError(f"the projection also needs {missing} at every step; pass them as keywords to step()")
-        rows = [np.asarray(record.state_emb if name == "state_emb" else extra[name], dtype=np.float64).reshape(1, -1)
-                for name in self._fields]
-        state, action = self._projection.project(rows, np.asarray(record.action_emb, dtype=np.float64).reshape(1, -1))
+        rows = [np.reshape(record.state_emb if name == "state_emb" else extra[name], (1, -1)) for name in self._fields]
+        state, action = self._projection.project(rows, np.reshape(record.action_emb, (1, -1)))
         return self._estimators.update(state[0], action[0])

@@ -129,37 +129,43 @@ def estimate(dx: np.ndarray, dy: np.ndarray, kind: int, m: int, k: int, entropy_
              psi: np.ndarray) -> tuple[float, bool]:
     """Kozachenko-Leonenko entropy of x, or KSG (algorithm 1) mutual information of x and y, over m samples.
 
-    ``dx`` and ``dy`` are the max-norm distance matrices of the two spaces;
-    for an entropy pass ``dx`` twice. Returns ``(value, tied)``; ``tied``
-    means some k-th neighbour distance was zero and the value is meaningless
-    (the caller retries with jitter).
+    ``dx`` and ``dy`` are the (symmetric) max-norm distance matrices of the
+    two spaces; for an entropy pass ``dx`` twice. Returns ``(value, tied)``;
+    ``tied`` means some k-th neighbour distance was zero and the value is
+    meaningless (the caller retries with jitter).
     """
-    # The k + 1 smallest distances of row i, itself (0) included, kept sorted by branch-free
-    # compare-exchange; the last is the k-th neighbour distance of the others.
-    best = np.empty(k + 1)
-    total = 0.0
+    # best[p, i]: the k + 1 smallest joint distances of point i, itself (0) included, kept sorted by
+    # branch-free compare-exchange; best[k, i] is its k-th neighbour distance. The loops run over the
+    # points i innermost, so that the compiler processes several points per vector instruction (the
+    # matrices are symmetric, so column j is read as the contiguous row j). Every sum below runs over i
+    # in order, so the results do not depend on this layout.
+    best = np.full((k + 1, m), np.inf)
+    value = np.empty(m)
+    for j in range(m):
+        for i in range(m):
+            value[i] = max(dx[j, i], dy[j, i])
+        for p in range(k + 1):
+            for i in range(m):
+                smaller = min(best[p, i], value[i])
+                value[i] = max(best[p, i], value[i])
+                best[p, i] = smaller
+    radius = best[k]
     for i in range(m):
-        best[:] = np.inf
-        for j in range(m):
-            value = max(dx[i, j], dy[i, j])
-            for p in range(k + 1):
-                smaller = min(best[p], value)
-                value = max(best[p], value)
-                best[p] = smaller
-        radius = best[k]
-        if radius == 0.0:
+        if radius[i] == 0.0:
             return 0.0, True
-        if kind == ENTROPY:
-            total += math.log(radius)
-            continue
-        n_x = -1  # the point itself is at distance 0 < radius
-        n_y = -1
-        for j in range(m):
-            n_x += dx[i, j] < radius
-            n_y += dy[i, j] < radius
-        total += psi[n_x + 1] + psi[n_y + 1]
+    total = 0.0
     if kind == ENTROPY:
+        for i in range(m):
+            total += math.log(radius[i])
         return psi[m] - psi[k] + entropy_dim * LOG2 + entropy_dim * total / m, False
+    n_x = np.full(m, -1)  # each point itself is at distance 0 < radius
+    n_y = np.full(m, -1)
+    for j in range(m):
+        for i in range(m):
+            n_x[i] += dx[j, i] < radius[i]
+            n_y[i] += dy[j, i] < radius[i]
+    for i in range(m):
+        total += psi[n_x[i] + 1] + psi[n_y[i] + 1]
     return psi[k] + psi[m] - total / m, False
 
 
@@ -217,11 +223,41 @@ def rollout_metrics(states: np.ndarray, actions: np.ndarray, window: int, k: int
 
 
 @numba.njit(**_JIT)
-def stream_step(states: np.ndarray, actions: np.ndarray, count: int, state: np.ndarray, action: np.ndarray, k: int,
-                kinds: np.ndarray, space_parts: np.ndarray, x_space: np.ndarray, y_space: np.ndarray,
-                next_step: np.ndarray, entropy_dims: np.ndarray, psi: np.ndarray, pattern_s: np.ndarray,
-                pattern_a: np.ndarray, out: np.ndarray) -> bool:
-    """Push one pair into the window buffers (``count`` pairs seen so far) and fill ``out`` for that step.
+def _push(rows: np.ndarray, band: np.ndarray, count: int, row: np.ndarray) -> int:
+    """Append ``row`` to the window buffer ``rows`` (``count`` rows pushed so far) and update its distance band.
+
+    ``band`` is the buffer's :func:`band_distances` (``band[t, o]`` the distance of rows t and t + o), kept
+    across pushes: a full window shifts up by one row, and only the new row's distances are computed.
+    Returns the number of rows now in the window.
+    """
+    window = rows.shape[0]
+    if count < window:
+        position = count
+    else:
+        position = window - 1
+        for t in range(window - 1):
+            rows[t] = rows[t + 1]
+            for offset in range(window - 1 - t):
+                band[t, offset] = band[t + 1, offset]
+    rows[position] = row
+    band[position, 0] = 0.0
+    for t in range(position):
+        largest = 0.0
+        for c in range(rows.shape[1]):
+            gap = abs(rows[t, c] - row[c])
+            if gap > largest:
+                largest = gap
+        band[t, position - t] = largest
+    return position + 1
+
+
+@numba.njit(**_JIT)
+def stream_step(states: np.ndarray, actions: np.ndarray, band_s: np.ndarray, band_a: np.ndarray, count: int,
+                state: np.ndarray, action: np.ndarray, k: int, kinds: np.ndarray, space_parts: np.ndarray,
+                x_space: np.ndarray, y_space: np.ndarray, next_step: np.ndarray, entropy_dims: np.ndarray,
+                psi: np.ndarray, pattern_s: np.ndarray, pattern_a: np.ndarray, out: np.ndarray) -> bool:
+    """Push one pair into the window buffers and their distance bands (``count`` pairs seen so far) and fill
+    ``out`` for that step.
 
     Returns False, touching nothing, if the pair has a non-finite value.
     """
@@ -231,20 +267,11 @@ def stream_step(states: np.ndarray, actions: np.ndarray, count: int, state: np.n
     for value in action:
         if not math.isfinite(value):
             return False
-    window = states.shape[0]
-    if count < window:
-        position = count
-    else:
-        position = window - 1
-        for row in range(window - 1):
-            states[row] = states[row + 1]
-            actions[row] = actions[row + 1]
-    states[position] = state
-    actions[position] = action
-    n = min(count + 1, window)
+    _push(states, band_s, count, state)
+    n = _push(actions, band_a, count, action)
     if n < k + 2:
         out[:] = np.nan
     else:
-        window_metrics(band_distances(states[:n], n), band_distances(actions[:n], n), 0, n, states, actions, k,
-                       kinds, space_parts, x_space, y_space, next_step, entropy_dims, psi, pattern_s, pattern_a, out)
+        window_metrics(band_s, band_a, 0, n, states, actions, k, kinds, space_parts, x_space, y_space, next_step,
+                       entropy_dims, psi, pattern_s, pattern_a, out)
     return True

@@ -21,11 +21,13 @@ Three interchangeable options, for the ablation:
 A projection is fitted on training rollouts only, per policy (the detector
 keeps one per policy), and saved with the detector.
 
-The learned projections snap their outputs to float32 precision. A whole
-rollout (a matrix product over all steps) and one step at a time (a
-vector product) round differently in the last bits; snapping makes both give
-the same values, so repeated embeddings (a frozen robot) stay exact ties and
-the k-NN estimators see identical inputs offline and online.
+The learned projections snap their outputs to float32 precision, so that
+repeated embeddings (a frozen robot) stay exact ties. The VAE's encoders run
+through :class:`harness.nets.SingleMLP`, row by row with float32 matrix
+products (the precision they train in), so a whole rollout and one step at a
+time give the same values bit for bit and the k-NN estimators see identical
+inputs offline and online. PCA is a float64 matrix product, snapped the same
+way.
 """
 
 from __future__ import annotations
@@ -148,7 +150,7 @@ class _MinMax:
         return cls(rows.min(axis=0), rows.max(axis=0))
 
     def __call__(self, rows: np.ndarray) -> np.ndarray:
-        return (rows - self.low) / self.span
+        return (np.asarray(rows, dtype=np.float64) - self.low) / self.span
 
     def to_state(self) -> dict[str, list[float]]:
         return {"low": self.low.tolist(), "high": (self.low + self.span).tolist()}
@@ -243,7 +245,7 @@ class VAEProjection:
         self.action_model_, self.state_model_ = _build_modules(
             actions.shape[1], [m.shape[1] for m in modalities], self.latent_dim, self.dropout)
         generator = torch.Generator().manual_seed(seed)
-        self._numpy_encoders = None
+        self._compiled_encoders = None
         self.losses_ = {
             "action": self._train(self.action_model_, [self.action_scaler_(actions)], generator),
             "state": self._train(self.state_model_, [s(m) for s, m in zip(self.state_scalers_, modalities)],
@@ -278,27 +280,29 @@ class VAEProjection:
         model.eval()
         return losses
 
-    def _encoders(self) -> tuple[list[Any], list[list[Any]], list[Any]]:
-        """Float64 NumPy encoders (posterior mean only), built once from the fitted modules."""
-        from harness.nets import numpy_layers
+    def _encoders(self) -> tuple[Any, list[Any], Any]:
+        """Compiled encoders (posterior mean only, :class:`harness.nets.SingleMLP`), built once from the modules:
+        the action encoder, the state branches and the fusion; with one state modality, the branch and the
+        fusion are one network (concatenating one branch is the identity), so a step makes two calls."""
+        from harness.nets import SingleMLP
 
         if not hasattr(self, "action_model_"):
             raise NotFittedError("VAEProjection is not fitted yet: call fit(train) first")
-        if getattr(self, "_numpy_encoders", None) is None:
-            action = numpy_layers(self.action_model_.encoder) + numpy_layers(self.action_model_.mean)
-            branches = [numpy_layers(branch) for branch in self.state_model_.branches]
-            fuse = numpy_layers(self.state_model_.fuse) + numpy_layers(self.state_model_.mean)
-            self._numpy_encoders = (action, branches, fuse)
-        return self._numpy_encoders
+        if getattr(self, "_compiled_encoders", None) is None:
+            model = self.state_model_
+            branches = [SingleMLP(branch) for branch in model.branches]
+            fuse = SingleMLP(model.fuse, model.mean)
+            if len(branches) == 1:
+                branches, fuse = [SingleMLP(model.branches[0], model.fuse, model.mean)], None
+            self._compiled_encoders = (SingleMLP(self.action_model_.encoder, self.action_model_.mean), branches, fuse)
+        return self._compiled_encoders
 
     def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior means of states (one array per modality, rows = steps) and actions."""
-        from harness.nets import run
-
-        action_layers, branches, fuse = self._encoders()
-        scaled = [scaler(np.asarray(rows, dtype=np.float64)) for scaler, rows in zip(self.state_scalers_, modalities)]
-        fused = np.hstack([run(branch, rows) for branch, rows in zip(branches, scaled)])
-        return _snap(run(fuse, fused)), _snap(run(action_layers, self.action_scaler_(np.asarray(actions, np.float64))))
+        action_encoder, branches, fuse = self._encoders()
+        encoded = [branch(scaler(rows)) for branch, scaler, rows in zip(branches, self.state_scalers_, modalities)]
+        states = encoded[0] if fuse is None else fuse(np.hstack(encoded))
+        return _snap(states), _snap(action_encoder(self.action_scaler_(actions)))
 
     def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
         return self.project(_state_rows(rollout, self.state_fields), rollout.action_emb)
@@ -330,7 +334,7 @@ class VAEProjection:
         projection.action_model_.eval()
         projection.state_model_.eval()
         projection.losses_ = saved["losses"]
-        projection._numpy_encoders = None
+        projection._compiled_encoders = None
         return projection
 
     def save(self, path: str | os.PathLike[str]) -> None:

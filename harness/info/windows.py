@@ -80,12 +80,12 @@ class _Kernel:
                                 p.next_step, self.entropy_dims, self.psi, self.pattern_s, self.pattern_a, out)
         return out
 
-    def stream_step(self, states: np.ndarray, actions: np.ndarray, count: int, state: np.ndarray,
-                    action: np.ndarray, out: np.ndarray) -> bool:
+    def stream_step(self, states: np.ndarray, actions: np.ndarray, bands: np.ndarray, count: int,
+                    state: np.ndarray, action: np.ndarray, out: np.ndarray) -> bool:
         p = self.plan
-        return kernels.stream_step(states, actions, count, state, action, self.k, p.kinds, p.space_parts, p.x_space,
-                                   p.y_space, p.next_step, self.entropy_dims, self.psi, self.pattern_s,
-                                   self.pattern_a, out)
+        return kernels.stream_step(states, actions, bands[0], bands[1], count, state, action, self.k, p.kinds,
+                                   p.space_parts, p.x_space, p.y_space, p.next_step, self.entropy_dims, self.psi,
+                                   self.pattern_s, self.pattern_a, out)
 
 
 def _paired(state_emb: np.ndarray, action_emb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,8 +110,10 @@ def windowed_metrics(state_emb: np.ndarray, action_emb: np.ndarray, window: int 
 class WindowedMetrics:
     """Streaming counterpart of :func:`windowed_metrics`: ``update(s_t, a_t)`` returns the row for step t.
 
-    Keeps the last ``window`` pairs; each update costs one window's estimate
-    and equals the batch result at the same step to floating-point precision.
+    Keeps the last ``window`` pairs and their max-norm distance bands; each
+    update computes the new pair's distances to the others and one window's
+    estimate, and equals the batch result at the same step bit for bit (the
+    distances and sums are the same operations in the same order).
     """
 
     def __init__(self, window: int = 30, k: int = 5, metrics: Sequence[str] = METRICS, warmup: str = "full") -> None:
@@ -120,6 +122,7 @@ class WindowedMetrics:
         self.metrics = tuple(metrics)
         kernel_plan(self.metrics)
         self._kernel: _Kernel | None = None
+        self._first_scored = first_metric_step(self.window, self.k, self.warmup)
         self.reset()
 
     def reset(self) -> None:
@@ -138,9 +141,10 @@ class WindowedMetrics:
             raise ValueError(f"step {self._count}: state/action dims {state.shape[0]}/{action.shape[0]} differ from "
                              f"the trajectory's {self._states.shape[1]}/{self._actions.shape[1]}")
         out = np.empty(len(self.metrics))
-        if not self._kernel.stream_step(self._states, self._actions, self._count, state, action, out):
+        if not self._kernel.stream_step(self._states, self._actions, self._bands, self._count, state, action,
+                                        out):
             raise ValueError(f"step {self._count}: non-finite value (NaN or Inf) in the state or action")
-        if self._count < first_metric_step(self.window, self.k, self.warmup):
+        if self._count < self._first_scored:
             out[:] = np.nan
         self._count += 1
         return out
@@ -152,3 +156,4 @@ class WindowedMetrics:
             self._kernel = _Kernel(self.window, self.k, self.metrics, state_dim, action_dim)
         self._states = np.empty((self.window, state_dim))
         self._actions = np.empty((self.window, action_dim))
+        self._bands = np.empty((2, self.window, self.window))

@@ -47,8 +47,11 @@ def main(store: str = "runs/v1/store", checkpoint: str = "runs/v1/ckpt/act-pb-pu
             if terminated or truncated:
                 break
         print(f"seed {seed}: success={succeeded}, first alarm (step, mode, drivers)={first_alarm}")
-    print(f"per step: policy {np.mean(policy_s) * 1e3:.2f} ms on average (one ACT call per chunk of steps), "
-          f"monitor median {np.median(monitor_s) * 1e6:.0f} µs")
+    calls = "a call every step, temporally ensembled" if policy.ensembling else \
+        f"a call every {policy.exec_horizon} steps"
+    print(f"per step ({len(policy_s)} steps): policy median {np.median(policy_s) * 1e3:.2f} ms, mean "
+          f"{np.mean(policy_s) * 1e3:.2f} ms ({calls}); monitor median {np.median(monitor_s) * 1e6:.0f} µs, mean "
+          f"{np.mean(monitor_s) * 1e6:.0f} µs: {np.median(monitor_s) / np.median(policy_s):.1%} of the policy's median")
 
 
 if __name__ == "__main__":

@@ -23,10 +23,13 @@ from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.info.metrics import TRIPLET
 from harness.leaderboard import publish
+from harness.leaderboard.site import SORT_SCRIPT
+from harness.leaderboard.views import Section, sort_key
 from harness.protocols import load_matrix, load_results, run_matrix
 import harness
 from harness.report import write_report
 from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
+from harness.report.terminal import MISSING
 
 MATRIX = """
 name = "report-test"
@@ -196,7 +199,8 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
 
     for page in published.pages:
         text = page.read_text()
-        assert "http://" not in text and "https://" not in text and "<script" not in text
+        assert "http://" not in text and "https://" not in text and "<script src" not in text
+        assert text.count("<script>") == 1  # the column sorter, inline
         for source in [part.split("'")[0] for part in text.split("src='")[1:]]:
             assert (page.parent / source).resolve().exists(), (page, source)
     dom, console = _chromium(out / "index.html", tmp_path / "index.png")
@@ -206,6 +210,28 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     assert (tmp_path / "index.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     dom, console = _chromium(out / "protocols" / "ms-to-pb-sim-to-sim-cross-simulator.html", tmp_path / "p.png")
     assert console == [] and "sim-to-sim, cross-simulator" in dom
+
+
+def test_leaderboard_columns_sort_in_the_page_without_a_server(tmp_path):
+    """A click on a header sorts its table in the browser: numbers as numbers (also inside "mean ± std" and
+    interval texts), texts alphabetically, missing values last; a second click reverses."""
+    table = pd.DataFrame({"detector": ["b", "a", "c", "d"], "auc": ["0.9 ± 0.1", "10.5", MISSING, "2 [1, 3]"],
+                          "gap": [-0.5, 0.25, 1e-3, np.nan]})
+    section = Section("t", table)
+    assert [sort_key(v) for v in table["auc"]] == ["0.9", "10.5", "", "2.0"]
+    clicks = {"auc once": ("th:nth-child(2)", 1), "auc twice": ("th:nth-child(2)", 2), "gap": ("th:nth-child(3)", 1),
+              "detector twice": ("th:nth-child(1)", 2)}
+    orders = {}
+    for name, (header, times) in clicks.items():
+        page = tmp_path / f"{name.replace(' ', '-')}.html"
+        page.write_text(f"<!doctype html><html><body>{section.html()}{SORT_SCRIPT}<script>"
+                        f"for (var i = 0; i < {times}; i++) document.querySelector('table.board {header}').click();"
+                        f"</script></body></html>")
+        dom, console = _chromium(page, tmp_path / f"{page.stem}.png")
+        assert console == []
+        orders[name] = re.findall(r"<tr><td[^>]*>(\w)</td>", dom)
+    assert orders == {"auc once": ["a", "d", "b", "c"], "auc twice": ["b", "d", "a", "c"],
+                      "gap": ["a", "c", "b", "d"], "detector twice": ["a", "b", "c", "d"]}
 
 
 def test_dashboard_and_gallery(run, tmp_path):

@@ -1,7 +1,8 @@
 """The leaderboard's static HTML site: an index page, and a page per detector and per protocol.
 
-Plain HTML with inline CSS and relative links, no scripts and no external
-assets, so the pages open from ``file://`` and can be served from any static host.
+Plain HTML with inline CSS, relative links and one inline script (:data:`SORT_SCRIPT`: a click on a column
+header sorts that table by the column, by each cell's ``data-key``), and no external assets, so the pages
+work from ``file://`` and from any static host, without a server.
 """
 
 from __future__ import annotations
@@ -23,7 +24,33 @@ table.board th, table.board td { border: 1px solid #ccc; padding: .25em .6em; te
 table.board th { background: #f3f3f3; } table.board td:first-child, table.board th:first-child { text-align: left; }
 .meta { color: #555; } .note { color: #555; font-size: .9em; } nav a { margin-right: 1em; }
 figure { display: inline-block; margin: .5em 1em .5em 0; } figure img { max-width: 34em; border: 1px solid #eee; }
+table.board th { cursor: pointer; } table.board th[data-order="ascending"]::after { content: " ▲"; }
+table.board th[data-order="descending"]::after { content: " ▼"; }
 """
+
+#: Sorts a ``table.board`` by a clicked header: numbers numerically, texts alphabetically, cells without a key
+#: last; the first click sorts descending (the best AUC first), the next ascending.
+SORT_SCRIPT = """<script>
+document.querySelectorAll("table.board").forEach(function (table) {
+  table.querySelectorAll("thead th").forEach(function (header, column) {
+    header.addEventListener("click", function () {
+      var order = header.dataset.order === "descending" ? "ascending" : "descending";
+      table.querySelectorAll("thead th").forEach(function (other) { delete other.dataset.order; });
+      header.dataset.order = order;
+      var body = table.tBodies[0];
+      var rows = Array.prototype.slice.call(body.rows);
+      rows.sort(function (a, b) {
+        var x = a.cells[column].dataset.key, y = b.cells[column].dataset.key;
+        if (x === "" || y === "") { return (x === "") - (y === ""); }
+        var nx = Number(x), ny = Number(y);
+        var ascending = isNaN(nx) || isNaN(ny) ? x.localeCompare(y) : nx - ny;
+        return order === "ascending" ? ascending : -ascending;
+      });
+      rows.forEach(function (row) { body.appendChild(row); });
+    });
+  });
+});
+</script>"""
 
 
 def write_site(out: Path, views: Views) -> list[Path]:
@@ -69,6 +96,7 @@ def _page(views: Views, title: str, sections: list[Section], figures: list[str],
         parts.append("<h2>Figures</h2>")
         parts += [f"<figure><img src='{up}report/{_e(name)}' alt='{_e(name)}'><figcaption>{_e(name)}</figcaption>"
                   f"</figure>" for name in figures]
+    parts.append(SORT_SCRIPT)
     parts.append("</body></html>")
     return "\n".join(parts)
 

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import html
+import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from harness.report import Report, slug
@@ -31,7 +35,37 @@ class Section:
         return rows.astype(object).where(rows.notna(), MISSING).to_markdown(index=False)
 
     def html(self) -> str:
-        return self.rows().to_html(classes="board", border=0, na_rep=MISSING, escape=True, index=False)
+        """An HTML ``table.board``; each cell carries its sort key (:func:`sort_key`) in ``data-key``."""
+        rows = self.rows()
+        head = "".join(f"<th>{html.escape(str(name))}</th>" for name in rows.columns)
+        body = "".join(
+            "<tr>" + "".join(f'<td data-key="{html.escape(sort_key(value), quote=True)}">'
+                             f"{html.escape(MISSING if _missing(value) else str(value))}</td>" for value in row) + "</tr>"
+            for row in rows.itertuples(index=False))
+        return f'<table class="board"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+_LEADING_NUMBER = re.compile(r"\s*([-+−]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
+
+
+def _missing(value: Any) -> bool:
+    """No value: None, NaN, NA, or the tables' own mark for one (:data:`MISSING`)."""
+    return value is None or value is pd.NA or value == MISSING or (isinstance(value, float) and math.isnan(value))
+
+
+def sort_key(value: Any) -> str:
+    """How the HTML page sorts a cell: its number (a number, or the number a text starts with, as in
+    ``0.71 ± 0.05`` or ``0.64 [0.52, 0.75]``), else its text; empty for a missing value, which sorts last."""
+    if _missing(value):
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return str(int(value))
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return repr(float(value))
+    match = _LEADING_NUMBER.match(str(value))
+    if match:
+        return repr(float(match.group(1).replace("−", "-")))
+    return str(value)
 
 
 @dataclass(frozen=True)

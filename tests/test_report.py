@@ -179,9 +179,22 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     board = json.loads((out / "leaderboard.json").read_text())
     assert board["name"] == "tiny" and board["version"] and len(board["config_hash"]) == 12 and board["date"]
     assert len(board["tables"]["auc"]) == 13  # as in the report: stac and tri-info W = 20 n/a on pybullet-scripted
+    auc = pd.DataFrame(board["tables"]["auc"])
+    best_other = pd.DataFrame(board["tables"]["best_other"])
+    for protocol, rows in auc[auc["reference"].isna()].groupby("protocol_label"):
+        compared = best_other[best_other["protocol_label"] == protocol].set_index("detector")
+        assert sorted(compared.index) == sorted(rows["detector"])  # every ranked detector, once
+        means = rows.set_index("detector")["auc_mean"]
+        for detector, row in compared.iterrows():
+            assert row["best_other"] != detector and means[row["best_other"]] == means.drop(detector).max()
+            assert row["gap_low"] <= row["gap"] <= row["gap_high"]
+            assert row["gap"] == pytest.approx(row["auc"] - row["other_auc"], abs=1e-9)
+            expected = "above" if row["gap_low"] > 0 else "below" if row["gap_high"] < 0 else "indistinguishable"
+            assert row["verdict"] == expected
     markdown = (out / "README.md").read_text()
     assert "## AUC (mean ± std over seeds)" in markdown and "tri-info[window=10]" in markdown
     assert "α = 0.2" in markdown and "native rule" in markdown and "Cells not scored" in markdown
+    assert "## Paired test: each detector against the best other detector (AUC)" in markdown
     assert markdown.index("How this was made") < markdown.index("## AUC")
     for study in ("## Tri-Info metric sets", "## One metric: GRU against logistic regression",
                   "## Sensitivity to the window W"):

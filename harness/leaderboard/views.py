@@ -147,6 +147,20 @@ class Views:
                        "with a paired bootstrap 95% interval; below_floor marks a protocol where the interval lies "
                        "wholly below 0, and indistinguishable one where it contains 0.")
 
+    def best_other(self, detector: str | None = None, protocol: str | None = None) -> Section:
+        """Each ranked detector against the best other one of its protocol, with the paired interval."""
+        table = self.report.tables["best_other"]
+        if detector is not None:
+            table = table[(table["detector"] == detector) | (table["best_other"] == detector)]
+        if protocol is not None:
+            table = table[table["protocol_label"] == protocol]
+        return Section("Paired test: each detector against the best other detector (AUC)", table,
+                       "best_other is the detector with the highest mean AUC on the protocol besides this one "
+                       "(references are not ranked), so the leader's row is its margin over the runner-up. gap is "
+                       "the mean AUC difference over seeds on the same test rollouts, with a paired bootstrap 95% "
+                       "interval; indistinguishable means the interval contains 0: the order is within the noise "
+                       "of the test set.")
+
     def modes(self) -> pd.DataFrame:
         accuracy, lead = self.report.tables["attribution_accuracy"], self.report.tables["lead_time"]
         return lead.merge(accuracy.rename(columns={"n": "n_attributed"}), on="detector", how="left")
@@ -163,6 +177,9 @@ class Views:
                                     "matches the ceiling (privileged state, not deployable), 0 is chance; above 1 the "
                                     "detector beats the ceiling, which then is none (see the report's headroom "
                                     "table, above_ceiling)."))
+        best_other = self.best_other(detector, protocol)
+        if not best_other.table.empty:
+            sections.append(best_other)
         sections += self.balanced_accuracy("fcp", detector, protocol)
         sections.append(self.calibration("fcp", detector, protocol))
         sections += self.balanced_accuracy("fcp-pointwise", detector, protocol)

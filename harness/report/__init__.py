@@ -71,6 +71,7 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
         "calibration": tables.calibration_table(cells),
         "calibration_pointwise": tables.calibration_table(cells, "fcp-pointwise"),
         "floor": tables.floor_table(cells, rollouts),
+        "best_other": tables.best_other_table(cells, rollouts),
         "headroom": tables.headroom_table(cells),
         "scoring_start": tables.scoring_start_table(cells),
         "latency": tables.latency_table(cells),

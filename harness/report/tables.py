@@ -133,38 +133,88 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     ``indistinguishable``; ``below_floor`` is ``verdict == "below"``. Point estimates alone would flag noise:
     on ~30 test rollouts two equally good detectors differ by about ±0.1.
     """
-    from harness.eval import max_pooled, paired_auc_gap
-
     columns = ["protocol_label", "detector", "floor", "auc", "floor_auc", "gap", "gap_low", "gap_high", "n",
                "rollouts", "verdict", "below_floor"]
     per_cell = one_row_per_cell(cells)
     declared = per_cell.dropna(subset=["floor"])
     if declared.empty or rollouts.empty:
         return pd.DataFrame(columns=columns)
-    pooled = rollouts.assign(pooled=[max_pooled([np.asarray(scores, dtype=np.float64)[:length]])[0]
-                                     for scores, length in zip(rollouts["scores"], rollouts["scored_length"])])
-    by_cell = {cell: frame.set_index("episode_id") for cell, frame in pooled.groupby("cell")}
+    by_cell = _pooled_by_cell(rollouts)
     out = []
     for (protocol, detector, floor), group in declared.groupby(["protocol_label", "detector", "floor"]):
         floors = _floor_cells(per_cell, protocol, floor, group.iloc[0])
-        floor_cell = dict(zip(floors["seed"], floors["cell"]))
-        pairs = [(by_cell[cell], by_cell[floor_cell[seed]]) for cell, seed in zip(group["cell"], group["seed"])
-                 if seed in floor_cell and cell in by_cell and floor_cell[seed] in by_cell]
-        if not pairs:
-            continue
-        groups = []
-        for mine, theirs in pairs:
-            shared = mine.index.intersection(theirs.index)
-            groups.append((mine.loc[shared, "pooled"].to_numpy(), theirs.loc[shared, "pooled"].to_numpy(),
-                           mine.loc[shared, "label"].to_numpy()))
-        gap = paired_auc_gap(groups)
-        seeds = [seed for seed in group["seed"] if seed in floor_cell]
-        out.append({"protocol_label": protocol, "detector": detector, "floor": floor,
-                    "auc": float(group[group["seed"].isin(seeds)]["auc"].mean()),
-                    "floor_auc": float(floors[floors["seed"].isin(seeds)]["auc"].mean()), "gap": gap.gap,
-                    "gap_low": gap.low, "gap_high": gap.high, "n": len(pairs), "rollouts": gap.rollouts,
-                    "verdict": gap.verdict, "below_floor": gap.verdict == "below"})
+        compared = _paired_comparison(by_cell, group, floors)
+        if compared is not None:
+            out.append({"protocol_label": protocol, "detector": detector, "floor": floor,
+                        **{("floor_auc" if key == "other_auc" else key): value for key, value in compared.items()},
+                        "below_floor": compared["verdict"] == "below"})
     return pd.DataFrame(out, columns=columns)
+
+
+def best_other_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
+    """Each ranked detector against the best other ranked detector of its protocol: the paired AUC gap.
+
+    The best other is the detector with the highest mean AUC over seeds on that protocol, besides this one
+    and the reference detectors (ceiling and floor rows are not ranked); so the leader's row is its margin
+    over the runner-up, and every other row the distance to the leader. Cells are paired by seed, so both
+    scored the same test rollouts; the gap is the mean over seeds of AUC − best-other AUC (max-pooled) with
+    a paired, stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`), and ``verdict`` is
+    ``above``, ``below`` or ``indistinguishable`` as for the floors: whether a ranking's order is more than
+    the test set's noise.
+    """
+    columns = ["protocol_label", "detector", "best_other", "auc", "other_auc", "gap", "gap_low", "gap_high", "n",
+               "rollouts", "verdict"]
+    per_cell = one_row_per_cell(cells)
+    ranked = per_cell[per_cell["reference"].isna()].dropna(subset=["auc"])
+    if ranked.empty or rollouts.empty:
+        return pd.DataFrame(columns=columns)
+    by_cell = _pooled_by_cell(rollouts)
+    out = []
+    for protocol, entries in ranked.groupby("protocol_label"):
+        means = entries.groupby("detector")["auc"].mean().sort_index()
+        for detector, group in entries.groupby("detector"):
+            others = means.drop(detector)
+            if others.empty:
+                continue
+            best = str(others.idxmax())
+            compared = _paired_comparison(by_cell, group, entries[entries["detector"] == best])
+            if compared is not None:
+                out.append({"protocol_label": protocol, "detector": detector, "best_other": best, **compared})
+    return pd.DataFrame(out, columns=columns)
+
+
+def _pooled_by_cell(rollouts: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Each cell's test rollouts (indexed by episode id) with their max-pooled score in ``pooled``."""
+    from harness.eval import max_pooled
+
+    pooled = rollouts.assign(pooled=[max_pooled([np.asarray(scores, dtype=np.float64)[:length]])[0]
+                                     for scores, length in zip(rollouts["scores"], rollouts["scored_length"])])
+    return {cell: frame.set_index("episode_id") for cell, frame in pooled.groupby("cell")}
+
+
+def _paired_comparison(by_cell: dict[str, pd.DataFrame], mine: pd.DataFrame,
+                       theirs: pd.DataFrame) -> dict[str, object] | None:
+    """The paired AUC gap of the cells ``mine`` against ``theirs`` (one row per cell, matched by seed, on the
+    test rollouts both scored); None where no seed pairs up. Of several ``theirs`` cells of one seed, the
+    last is taken (see :func:`_floor_cells`)."""
+    from harness.eval import paired_auc_gap
+
+    other_cell = dict(zip(theirs["seed"], theirs["cell"]))
+    pairs = [(by_cell[cell], by_cell[other_cell[seed]]) for cell, seed in zip(mine["cell"], mine["seed"])
+             if seed in other_cell and cell in by_cell and other_cell[seed] in by_cell]
+    if not pairs:
+        return None
+    groups = []
+    for first, second in pairs:
+        shared = first.index.intersection(second.index)
+        groups.append((first.loc[shared, "pooled"].to_numpy(), second.loc[shared, "pooled"].to_numpy(),
+                       first.loc[shared, "label"].to_numpy()))
+    gap = paired_auc_gap(groups)
+    seeds = [seed for seed in mine["seed"] if seed in other_cell]
+    return {"auc": float(mine[mine["seed"].isin(seeds)]["auc"].mean()),
+            "other_auc": float(theirs[theirs["seed"].isin(seeds)]["auc"].mean()), "gap": gap.gap,
+            "gap_low": gap.low, "gap_high": gap.high, "n": len(pairs), "rollouts": gap.rollouts,
+            "verdict": gap.verdict}
 
 
 def _floor_cells(per_cell: pd.DataFrame, protocol: str, floor: str, mine: pd.Series) -> pd.DataFrame:

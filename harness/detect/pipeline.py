@@ -230,9 +230,9 @@ class SignalFusionDetector(Detector):
 class SignalMonitor:
     """Online counterpart of :meth:`SignalFusionDetector.score`: the same numbers, one step at a time.
 
-    Everything a step needs that does not depend on the step is prepared here, once: the scaler's statistics,
-    the fused columns and, with a horizon, θ and its alarm bound at every step. A step is then the signal
-    stream, a few array operations, one compiled call for the GRUs, and two lookups.
+    Everything a step needs that does not depend on the step is prepared here, once: the fused columns and,
+    with a horizon, θ and its alarm bound at every step. A step is then the signal stream, one scaling, one
+    compiled call for the GRUs, and two lookups.
     """
 
     def __init__(self, detector: SignalFusionDetector, stream: Any, horizon: int | None) -> None:
@@ -241,8 +241,7 @@ class SignalMonitor:
         self._grus = StackedGRUStepper([detector.grus_[name] for name in detector.signal_names])
         self._mean, self._std = detector.fusion_.statistics(detector.fuse)
         self._columns = [detector.signal_names.index(s) for s in (detector.fuse or detector.signal_names)]
-        self._center, self._scale = detector.scaler_.center_, detector.scaler_.scale_
-        self._clip = detector.scaler_.clip
+        self._scaler = detector.scaler_
         self._diagnoser: ModeDiagnoser | None = getattr(detector, "diagnoser_", None)
         self.horizon = horizon
         cp: FunctionalCP | None = getattr(detector, "cp_", None)
@@ -268,8 +267,7 @@ class SignalMonitor:
         return self._advance(record, {}).score
 
     def _advance(self, record: StepRecord, extra: dict[str, np.ndarray]) -> StepResult:
-        z = (self._stream.update(record, extra) - self._center) / self._scale
-        clipped = z if self._clip is None else np.minimum(np.maximum(z, -self._clip), self._clip)
+        z, clipped = self._scaler.scaled_and_clipped(self._stream.update(record, extra))
         p_fail = float(self._grus.step(clipped)[self._columns].sum()) / len(self._columns)
         score = (p_fail - self._mean) / self._std
         progress = threshold = None

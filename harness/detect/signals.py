@@ -198,8 +198,8 @@ class StreamingSignals:
         self._estimators.reset()
 
     def update(self, record: StepRecord, extra: dict[str, np.ndarray]) -> np.ndarray:
-        if self._extra_fields and any(name not in extra for name in self._extra_fields):
-            missing = [name for name in self._extra_fields if name not in extra]
+        missing = [name for name in self._extra_fields if name not in extra]
+        if missing:
             raise ValueError(f"the projection also needs {missing} at every step; pass them as keywords to step()")
         rows = [np.reshape(record.state_emb if name == "state_emb" else extra[name], (1, -1)) for name in self._fields]
         state, action = self._projection.project(rows, np.reshape(record.action_emb, (1, -1)))

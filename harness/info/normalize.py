@@ -58,10 +58,18 @@ class MetricScaler:
 
     def transform(self, values: np.ndarray, *, clipped: bool = True) -> np.ndarray:
         """Scaled values (clipped to ±``clip`` unless ``clipped=False``), NaN where the input is NaN."""
+        scaled, bounded = self.scaled_and_clipped(values)
+        return bounded if clipped else scaled
+
+    def scaled_and_clipped(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both forms of :meth:`transform` from one scaling: unclipped (what the mode diagnosis reads) and
+        clipped (what the GRUs read), as an online monitor needs at every step."""
         if not hasattr(self, "center_"):
             raise NotFittedError("MetricScaler is not fitted yet: call fit(training metric arrays) first")
-        z = (np.asarray(values, dtype=np.float64) - self.center_) / self.scale_
-        return z if self.clip is None or not clipped else np.clip(z, -self.clip, self.clip)
+        scaled = (np.asarray(values, dtype=np.float64) - self.center_) / self.scale_
+        if self.clip is None:
+            return scaled, scaled
+        return scaled, np.minimum(np.maximum(scaled, -self.clip), self.clip)  # np.clip's values, NaN kept
 
     def to_state(self) -> dict[str, Any]:
         return {"scaling": self.scaling, "clip": self.clip, "center": self.center_.tolist(),

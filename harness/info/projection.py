@@ -290,10 +290,10 @@ class VAEProjection:
             raise NotFittedError("VAEProjection is not fitted yet: call fit(train) first")
         if getattr(self, "_compiled_encoders", None) is None:
             model = self.state_model_
-            branches = [SingleMLP(branch) for branch in model.branches]
-            fuse = SingleMLP(model.fuse, model.mean)
-            if len(branches) == 1:
+            if len(model.branches) == 1:
                 branches, fuse = [SingleMLP(model.branches[0], model.fuse, model.mean)], None
+            else:
+                branches, fuse = [SingleMLP(branch) for branch in model.branches], SingleMLP(model.fuse, model.mean)
             self._compiled_encoders = (SingleMLP(self.action_model_.encoder, self.action_model_.mean), branches, fuse)
         return self._compiled_encoders
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import html
-import math
 import re
 from dataclasses import dataclass
 from typing import Any
@@ -50,7 +49,7 @@ _LEADING_NUMBER = re.compile(r"\s*([-+−]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)
 
 def _missing(value: Any) -> bool:
     """No value: None, NaN, NA, or the tables' own mark for one (:data:`MISSING`)."""
-    return value is None or value is pd.NA or value == MISSING or (isinstance(value, float) and math.isnan(value))
+    return bool(pd.api.types.is_scalar(value) and pd.isna(value)) or value == MISSING
 
 
 def sort_key(value: Any) -> str:

@@ -74,6 +74,8 @@ class CellResult:
     traceback: str | None = _field("the error's traceback", frozenset({Status.ERROR}))
     sizes: dict[str, int] | None = _field("train, calibration and test sizes, their successes, successes moved to "
                                           "calibration", _OK)
+    tasks: dict[str, list[str]] | None = _field("the tasks of the train, calibration and test sets, and the "
+                                                "held_out ones of an unseen-task protocol (results written since it was added)")
     resolved_params: dict[str, Any] | None = _field("every parameter of the built detector", _OK)
     timings: dict[str, float | None] | None = _field("fit_s, score_s, score_per_step_us, monitor_step_us (null "
                                                      "without a streaming monitor)", _OK)

@@ -66,13 +66,17 @@ ensure_venv() {
         "$PYTHON" -m venv "$VENV"
     fi
     local wanted
-    wanted=$(cat requirements.lock pyproject.toml | sha256sum | cut -d' ' -f1)
+    wanted=$(cat requirements.lock requirements-nodeps.lock pyproject.toml | sha256sum | cut -d' ' -f1)
     if [[ -f $STAMP && $(cat "$STAMP") == "$wanted" ]]; then
         return
     fi
     log "installing pinned dependencies into $VENV (first run: several minutes; log: $PIP_LOG)"
     mkdir -p "$(dirname "$PIP_LOG")"
+    # requirements-nodeps.lock: packages whose declared pins conflict with the lock (metaworld asks for
+    # mujoco==3.3.0; gym-aloha and dm_control need the locked 3.8.1). They go in without their dependencies,
+    # which the lock already holds; tests/test_envs_metaworld.py fails if the combination stops working.
     if ! { "$VENV/bin/python" -m pip install --disable-pip-version-check -r requirements.lock &&
+           "$VENV/bin/python" -m pip install --disable-pip-version-check --no-deps -r requirements-nodeps.lock &&
            "$VENV/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation -e .
          } >"$PIP_LOG" 2>&1; then
         tail -n 40 "$PIP_LOG" >&2

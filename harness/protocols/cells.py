@@ -168,6 +168,9 @@ def split_stage(run: CellRun) -> None:
     run.result.sizes |= {"calibration_successes": len(split.calibration.successes()),
                             "test_successes": len(split.test.successes()),
                             "moved_to_calibration": split.moved_to_calibration}
+    run.result.tasks = {name: sorted({info.task for info in part.infos}) for name, part in
+                        (("train", split.train), ("calibration", split.calibration), ("test", split.test))}
+    run.result.tasks["held_out"] = list(split.held_out_tasks)
     run.split, run.calibration = split, split.calibration.successes()
 
 

@@ -21,6 +21,13 @@ store = "main"
 source = { policy = "lerobot-act" }
 target = { policy = "lerobot-diffusion" }
 
+[[protocols]]
+name = "unseen-tasks"
+kind = "unseen-task"                  # tests on tasks held out of training, one fold per seed
+store = "main"
+source = { policy = "lerobot-act-ml10" }
+folds = 3
+
 [[detectors]]
 id = "var"
 params = { hidden_size = 64 }
@@ -71,6 +78,7 @@ class ProtocolConfig(_Strict):
     source: dict[str, Any] = Field(default_factory=dict)
     target: dict[str, Any] = Field(default_factory=dict)
     fractions: tuple[float, ...] = ()
+    folds: int | None = None
 
     @field_validator("kind")
     @classmethod
@@ -91,7 +99,8 @@ class ProtocolConfig(_Strict):
         return filters
 
     def protocol(self) -> Protocol:
-        return Protocol(self.name, self.kind, dict(self.source), dict(self.target), tuple(self.fractions))
+        return Protocol(self.name, self.kind, dict(self.source), dict(self.target), tuple(self.fractions),
+                        self.folds)
 
 
 class DetectorConfig(_Strict):

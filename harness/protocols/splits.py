@@ -11,6 +11,12 @@
   state, actions and so embeddings have other sizes. The two sides may share
   no environment. Detectors bound to one embedding dimensionality report
   "n/a" with the reason; the others are scored as usual.
+* ``unseen-task``: SAFE's protocol over many tasks. The source's tasks (the
+  episodes' ``task`` field) are dealt into ``folds`` groups; at seed s, group
+  ``s % folds`` of the deal seeded with ``s // folds`` is held out: the test set is every
+  source episode of those tasks, and train and calibration are split from the
+  others, so no held-out task reaches the detector before its test. Seeds
+  0 .. folds − 1 hold each task out once. :attr:`Split.held_out_tasks` names them.
 
 All but ``in-domain`` are out-of-distribution (``ood``): the runner gives their
 detectors the parameters their plugins declare for such protocols
@@ -29,6 +35,8 @@ half of the training successes; the move is recorded in
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,7 +44,11 @@ import numpy as np
 
 from harness.data import RolloutSet
 
-KINDS = ("in-domain", "cross-model", "sim-to-real", "cross-task", "cross-embodiment")
+KINDS = ("in-domain", "cross-model", "sim-to-real", "cross-task", "cross-embodiment", "unseen-task")
+#: The kinds whose test side comes from the source (no target filters).
+_SOURCE_ONLY = ("in-domain", "unseen-task")
+#: How many task folds an ``unseen-task`` protocol makes unless it says.
+DEFAULT_FOLDS = 3
 
 
 @dataclass(frozen=True)
@@ -47,6 +59,7 @@ class Split:
     calibration: RolloutSet
     test: RolloutSet
     moved_to_calibration: int = 0
+    held_out_tasks: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -55,9 +68,10 @@ class Protocol:
 
     ``source`` and ``target`` are :meth:`RolloutSet.filter` keywords
     (``{"policy": "lerobot-act", "env": "maniskill:PickCube-v1"}``); a list
-    value means "any of". For ``in-domain`` the target is the source.
-    ``fractions`` splits the source: (train, calibration, test) in-domain,
-    (train, calibration) otherwise.
+    value means "any of". For ``in-domain`` and ``unseen-task`` the test set
+    comes from the source (they take no target). ``fractions`` splits the source: (train, calibration,
+    test) in-domain, (train, calibration) otherwise. ``folds`` is the number
+    of task groups of an ``unseen-task`` protocol (default :data:`DEFAULT_FOLDS`; other kinds take none).
     """
 
     name: str
@@ -65,12 +79,22 @@ class Protocol:
     source: dict[str, Any] = field(default_factory=dict)
     target: dict[str, Any] = field(default_factory=dict)
     fractions: tuple[float, ...] = ()
+    folds: int | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"protocol {self.name!r}: unknown kind {self.kind!r}; choose from {KINDS}")
-        if self.kind != "in-domain" and not self.target:
+        if self.kind not in _SOURCE_ONLY and not self.target:
             raise ValueError(f"protocol {self.name!r}: a {self.kind} protocol needs target filters")
+        if self.kind == "unseen-task":
+            if self.target:
+                raise ValueError(f"protocol {self.name!r}: an unseen-task protocol tests on the source's held-out "
+                                 f"tasks; give it source filters only, not target {self.target}")
+            object.__setattr__(self, "folds", DEFAULT_FOLDS if self.folds is None else int(self.folds))
+            if self.folds < 2:
+                raise ValueError(f"protocol {self.name!r}: an unseen-task protocol needs folds >= 2, got {self.folds}")
+        elif self.folds is not None:
+            raise ValueError(f"protocol {self.name!r}: folds applies to unseen-task protocols only, not {self.kind}")
         if not self.fractions:
             object.__setattr__(self, "fractions", (0.6, 0.2, 0.2) if self.kind == "in-domain" else (0.75, 0.25))
         expected = 3 if self.kind == "in-domain" else 2
@@ -99,6 +123,8 @@ class Protocol:
         source = self._side(rollouts, self.source, "source")
         if self.kind == "in-domain":
             train, calibration, test = source.split(self.fractions, seed=seed)
+        elif self.kind == "unseen-task":
+            return self._unseen_task_split(source, seed)
         else:
             train, calibration = source.split(self.fractions, seed=seed)
             test = self._side(rollouts, self.target, "target")
@@ -109,6 +135,23 @@ class Protocol:
             if self.kind == "cross-embodiment":
                 self._check_embodiments(source, test)
         return Split(train, calibration, test)
+
+    def held_out_tasks(self, tasks: Sequence[str], seed: int) -> tuple[str, ...]:
+        """The tasks an ``unseen-task`` protocol holds out at ``seed``: group ``seed % folds`` of the sorted tasks
+        dealt in the order of a permutation seeded with ``seed // folds``."""
+        tasks = sorted(set(tasks))
+        if len(tasks) < self.folds:
+            raise ValueError(f"protocol {self.name!r}: the source holds {len(tasks)} task(s) ({', '.join(tasks)}), "
+                             f"too few for {self.folds} folds")
+        order = np.random.default_rng(seed // self.folds).permutation(len(tasks))
+        return tuple(sorted(tasks[i] for i in order[seed % self.folds::self.folds]))
+
+    def _unseen_task_split(self, source: RolloutSet, seed: int) -> Split:
+        held_out = set(self.held_out_tasks([info.task for info in source.infos], seed))
+        seen = source.filter(lambda info: info.task not in held_out)
+        train, calibration = seen.split(self.fractions, seed=seed)
+        return Split(train, calibration, source.filter(lambda info: info.task in held_out),
+                     held_out_tasks=tuple(sorted(held_out)))
 
     def _check_embodiments(self, source: RolloutSet, target: RolloutSet) -> None:
         """A cross-embodiment test set must come from environments (robots) the source never ran."""
@@ -135,4 +178,4 @@ def _top_up(split: Split, wanted: int, seed: int) -> Split:
     moved = set(ids[i] for i in np.random.default_rng(seed).permutation(len(ids))[:movable])
     train = split.train.filter(lambda info: info.episode_id not in moved)
     calibration = RolloutSet.concat(split.calibration, split.train.filter(lambda info: info.episode_id in moved))
-    return Split(train, calibration, split.test, movable)
+    return dataclasses.replace(split, train=train, calibration=calibration, moved_to_calibration=movable)

@@ -1,4 +1,4 @@
-"""Built-in environment plugins: ManiSkill3, PyBullet and ALOHA (gym-aloha) tasks under one convention.
+"""Built-in environment plugins: ManiSkill3, PyBullet, ALOHA (gym-aloha) and Meta-World tasks under one convention.
 
 This module stays light: the simulator adapters are named as strings and
 imported only when an environment is made. See :mod:`plugins.envs.convention`
@@ -14,6 +14,7 @@ _TARGETS = {
     "maniskill": ("plugins.envs.maniskill_sim:ManiSkillPlugin", ("mani_skill", "sapien")),
     "pybullet": ("plugins.envs.pybullet_sim:PyBulletPlugin", ("pybullet", "pybullet_data")),
     "aloha": ("plugins.envs.aloha_sim:AlohaPlugin", ("gym_aloha", "dm_control", "mujoco")),
+    "metaworld": ("plugins.envs.metaworld_sim:MetaWorldPlugin", ("metaworld", "mujoco")),
 }
 
 

@@ -7,7 +7,9 @@ Tasks belong to a *family* (pick, push, pull, stack, peg_insert, lift_peg on
 the Panda; transfer_cube and insertion on ALOHA). Tasks of one family have the
 same semantics, success definition, ``env_state`` layout and scripted expert
 in every simulator that offers them; that is what makes a ManiSkill → PyBullet
-transfer meaningful. Each family runs on one *embodiment* (:data:`EMBODIMENTS`),
+transfer meaningful. Each of the 50 Meta-World tasks is its own family on the
+Sawyer arm (``pick-place`` for ``metaworld:pick-place-v3``), all with one
+``env_state`` layout (:data:`METAWORLD_ENV_STATE`). Each family runs on one *embodiment* (:data:`EMBODIMENTS`),
 which fixes the ``state`` layout, the control modes and their action sizes:
 comparing across embodiments (Panda ↔ ALOHA) changes all three.
 """
@@ -16,6 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
+
+from plugins.envs import metaworld_tasks
 
 #: The Panda ``state`` vector (proprioception), identical for every Panda task and simulator.
 STATE_LAYOUT: tuple[tuple[str, int], ...] = (
@@ -28,6 +32,12 @@ STATE_LAYOUT: tuple[tuple[str, int], ...] = (
 #: The ALOHA ``state``: gym-aloha's ``agent_pos``, per arm (left, then right) six joint angles and the gripper.
 ALOHA_STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("qpos", 14),  # waist, shoulder, elbow, forearm roll, wrist angle, wrist rotate (rad), gripper (0 closed .. 1 open)
+)
+
+#: The Sawyer ``state`` of the Meta-World tasks: Meta-World's own proprioception.
+SAWYER_STATE_LAYOUT: tuple[tuple[str, int], ...] = (
+    ("hand_pos", 3),  # end-effector position in Meta-World's world frame (m)
+    ("gripper", 1),   # finger opening, the distance between the fingers / 0.1 m (0 closed .. 1 open)
 )
 
 _POSE = (("pos", 3), ("quat", 4))
@@ -63,6 +73,8 @@ EMBODIMENTS: dict[str, Embodiment] = {robot.name: robot for robot in (
                description="one 7-DoF Franka Panda, end-effector delta actions"),
     Embodiment("aloha", ALOHA_STATE_LAYOUT, (("joint_pos", 14),), (6, 13), 50,
                description="two 6-DoF ViperX arms (ALOHA), absolute joint-position actions"),
+    Embodiment("sawyer", SAWYER_STATE_LAYOUT, (("ee_delta_pos", 4),), (3,), 80,
+               description="one 7-DoF Sawyer arm (Meta-World), end-effector delta actions"),
 )}
 
 
@@ -100,6 +112,17 @@ FAMILIES: dict[str, Family] = {family.name: family for family in (
            description="each arm picks up one part; the peg goes into the socket in mid-air"),
 )}
 
+#: The ``env_state`` of every Meta-World task: Meta-World's two object slots (zeros where a task has one object),
+#: its goal, then the task's one-hot over the 50 tasks (:data:`plugins.envs.metaworld_tasks.TASK_NAMES`), which
+#: conditions a multitask policy (LeRobot 0.4.4's ACT has no language input).
+METAWORLD_ENV_STATE: tuple[tuple[str, int], ...] = (
+    *_pose("object"), *_pose("object2"), ("goal_pos", 3), ("task_onehot", len(metaworld_tasks.TASK_NAMES)),
+)
+FAMILIES.update({family.name: family for family in (
+    Family(metaworld_tasks.family_name(task), METAWORLD_ENV_STATE, embodiment="sawyer",
+           description=f"Meta-World's {task} on the Sawyer arm, its scripted expert and success test")
+    for task in metaworld_tasks.TASK_NAMES)})
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -136,6 +159,8 @@ TASKS: tuple[TaskSpec, ...] = (
     TaskSpec("pybullet", "stack_cube", "stack", 50),
     TaskSpec("aloha", "transfer_cube", "transfer_cube", 400),
     TaskSpec("aloha", "insertion", "insertion", 400),
+    *(TaskSpec("metaworld", task, metaworld_tasks.family_name(task), metaworld_tasks.MAX_STEPS)
+      for task in metaworld_tasks.TASK_NAMES),
 )
 
 

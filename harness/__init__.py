@@ -60,9 +60,10 @@ def monitor(detector: Any, calibration: Any, alpha: float, horizon: int, **optio
     return calibrated_monitor(detector, calibration, alpha, horizon, **options)
 
 
-def train_policy(policy_id: str, env_id: str, out: Any, /, **options: Any) -> Any:
+def train_policy(policy_id: str, env_id: str | list[str], out: Any, /, **options: Any) -> Any:
     """Record demonstrations in ``env_id`` and train ``policy_id`` into the new checkpoint folder ``out``, with
-    the trainer its plugin declares (``PluginSpec.trainer``); ``failbench train-policy`` calls this.
+    the trainer its plugin declares (``PluginSpec.trainer``); ``failbench train-policy`` calls this. A list of
+    env ids trains one multitask policy on all of them (``--env`` repeated).
 
     The built-in LeRobot policies take ``demos``, ``steps``, ``batch_size``, ``seed``, ``obs_mode``,
     ``overrides`` (LeRobot config fields) and ``progress(stage, done, total, loss)``, and return what was

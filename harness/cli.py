@@ -259,9 +259,10 @@ def export_lerobot_command(
 def train_policy_command(
     policy: Annotated[str, typer.Option(help="A policy whose plugin declares a trainer (lerobot-act, "
                                              "lerobot-diffusion).")],
-    env: Annotated[str, typer.Option(help="Environment id whose scripted expert records the demonstrations.")],
+    env: Annotated[list[str], typer.Option(help="Environment id whose scripted expert records the demonstrations; "
+                                                "repeat it for a multitask policy trained on several.")],
     out: Annotated[Path, typer.Option("--out", help="New checkpoint folder.")],
-    demos: Annotated[int, typer.Option(help="Successful expert demonstrations to record.")] = 50,
+    demos: Annotated[int, typer.Option(help="Successful expert demonstrations to record (per environment).")] = 50,
     steps: Annotated[int, typer.Option(help="Optimisation steps.")] = 2000,
     batch_size: Annotated[int, typer.Option(help="Samples per step.")] = 32,
     seed: Annotated[int, typer.Option(help="Seed of the demonstrations (first episode seed) and of training.")] = 0,
@@ -274,16 +275,16 @@ def train_policy_command(
 
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
     with _bar("loss") as bar:
-        tasks = {"demos": bar.add_task("recording demos", total=demos, loss=""),
+        tasks = {"demos": bar.add_task("recording demos", total=demos * len(env), loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}
 
         def report(stage: str, done: int, total: int, loss: float | None) -> None:
             bar.update(tasks[stage], completed=done, total=total, loss="" if loss is None else f"loss {loss:.4f}")
 
-        info = train_policy(policy, env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
+        info = train_policy(policy, env[0] if len(env) == 1 else env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
                             obs_mode=obs_mode, overrides=overrides, progress=report)
-    console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {env} for {info.steps} "
-                  f"steps, final loss {info.final_loss:.4f} -> {out}")
+    console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {', '.join(env)} for "
+                  f"{info.steps} steps, final loss {info.final_loss:.4f} -> {out}")
 
 
 @_command(app, "collect")

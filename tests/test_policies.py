@@ -229,3 +229,26 @@ def test_policies_train_on_aloha_demos_and_act_in_joint_space(tmp_path, policy_i
     assert not result.errored, result.error
     assert result.actions.shape == (12, 14) and result.records["action_emb"].shape[0] == 12
     assert all(np.isfinite(values).all() for values in result.records.values())
+
+
+def test_a_multitask_policy_trains_on_several_envs_and_acts_in_each(tmp_path):
+    """One dataset of two Meta-World tasks' demos (their task strings the env ids); the policy tells them apart
+    only through env_state's task one-hot, and runs in both (and in a task it never saw)."""
+    envs = ["metaworld:reach-v3", "metaworld:drawer-close-v3"]
+    out = tmp_path / "act-multitask"
+    info = train_policy("lerobot-act", envs, out, demos=2, steps=3, batch_size=8, overrides=TINY_ACT)
+    assert CheckpointInfo.read(out).envs == envs and info.demos == 4
+    dataset = json.loads((out / "demos" / "meta" / "info.json").read_text())
+    assert dataset["total_episodes"] == 4 and dataset["total_tasks"] == 2 and dataset["fps"] == 80
+    for env_id in [*envs, "metaworld:door-open-v3"]:
+        result = run_episode(EpisodeSpec(env_id, 5, policy=PolicyRef("lerobot-act", str(out)), max_steps=6))
+        assert not result.errored, result.error
+        assert result.actions.shape == (6, 4) and result.records["state_emb"].shape == (6, 32)
+
+
+def test_a_multitask_dataset_needs_one_layout(tmp_path):
+    with pytest.raises(ValueError, match=r"the envs run at different control rates \{'metaworld:reach-v3': 80, "
+                                         r"'pybullet:pick_cube': 20\}"):
+        train_policy("lerobot-act", ["metaworld:reach-v3", ENV], tmp_path / "mixed", demos=1, steps=1,
+                     overrides=TINY_ACT)
+    assert not (tmp_path / "mixed").exists()

@@ -116,15 +116,22 @@ class CalibrationCheck:
 def calibration_check(alarm_progress: np.ndarray, labels: np.ndarray, alpha: float,
                       level: float = 0.95) -> CalibrationCheck:
     """TNR over the test successes (no alarm anywhere) with its exact binomial interval."""
-    from scipy.stats import beta
-
     quiet = np.isnan(np.asarray(alarm_progress, dtype=np.float64)[np.asarray(labels) == 0])
     n, k = len(quiet), int(quiet.sum())
+    low, high = binomial_interval(k, n, level)
+    return CalibrationCheck(alpha, n, k / n if n else float("nan"), low, high)
+
+
+def binomial_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """The exact (Clopper–Pearson) ``level`` interval of a rate of ``k`` in ``n``; NaN for ``n = 0``."""
+    from scipy.stats import beta
+
+    if n == 0:
+        return float("nan"), float("nan")
     tail = (1 - level) / 2
     low = float(beta.ppf(tail, k, n - k + 1)) if k > 0 else 0.0
     high = float(beta.ppf(1 - tail, k + 1, n - k)) if k < n else 1.0
-    return CalibrationCheck(alpha, n, k / n if n else float("nan"), low if n else float("nan"),
-                            high if n else float("nan"))
+    return low, high
 
 
 def _rates(flagged: np.ndarray, labels: np.ndarray) -> tuple[float, float]:

@@ -51,6 +51,8 @@ class Embodiment:
     default (families with ``rotation`` default to ``ee_delta_pose``).
     ``gripper_dims`` index the action entries that command a gripper; the
     others command motion. ``control_freq`` is control steps per second.
+    ``workspace_centre`` is where task objects sit, in the frame of the
+    observations' positions (m): the scripted policy's identity encoder centres positions on it.
     """
 
     name: str
@@ -59,6 +61,7 @@ class Embodiment:
     gripper_dims: tuple[int, ...]
     control_freq: int
     description: str = ""
+    workspace_centre: tuple[float, float, float] = (0.615, 0.0, 0.0)
 
     def action_size(self, control: str) -> int:
         """The action size under ``control``; an unknown mode raises an error listing this robot's modes."""
@@ -74,7 +77,8 @@ EMBODIMENTS: dict[str, Embodiment] = {robot.name: robot for robot in (
     Embodiment("aloha", ALOHA_STATE_LAYOUT, (("joint_pos", 14),), (6, 13), 50,
                description="two 6-DoF ViperX arms (ALOHA), absolute joint-position actions"),
     Embodiment("sawyer", SAWYER_STATE_LAYOUT, (("ee_delta_pos", 4),), (3,), 80,
-               description="one 7-DoF Sawyer arm (Meta-World), end-effector delta actions"),
+               description="one 7-DoF Sawyer arm (Meta-World), end-effector delta actions",
+               workspace_centre=(0.0, 0.6, 0.0)),
 )}
 
 

@@ -40,7 +40,11 @@ ARCHITECTURES: dict[str, tuple[str, dict[str, Any]]] = {
 
 @dataclass(frozen=True)
 class CheckpointInfo:
-    """The sidecar of a checkpoint: what was trained, on what, and how."""
+    """The sidecar of a checkpoint: what was trained, on what, and how.
+
+    ``env`` is the env id of the demonstrations, or the env ids joined by ``,`` for a multitask policy
+    (:attr:`envs` splits them).
+    """
 
     policy: str
     env: str
@@ -52,6 +56,11 @@ class CheckpointInfo:
     seed: int
     final_loss: float
     overrides: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def envs(self) -> list[str]:
+        """The env ids the policy was trained on (one for a single-task policy)."""
+        return self.env.split(",")
 
     def write(self, folder: Path) -> None:
         (folder / SIDECAR).write_text(json.dumps({"format": FORMAT, **self.__dict__}, indent=1))

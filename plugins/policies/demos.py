@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,20 +24,57 @@ class DemoSummary:
     attempts: int
 
 
-def record_demos(env_id: str, episodes: int, root: str | Path, *, seed: int = 0, obs_mode: ObsMode = "state",
-                 progress: Callable[[int], None] | None = None) -> DemoSummary:
-    """Run the env's scripted expert on seeds ``seed, seed + 1, ...`` and keep ``episodes`` successful ones.
+def record_demos(env_ids: str | Sequence[str], episodes: int, root: str | Path, *, seed: int = 0,
+                 obs_mode: ObsMode = "state", progress: Callable[[int], None] | None = None) -> DemoSummary:
+    """Run each env's scripted expert on seeds ``seed, seed + 1, ...`` and keep ``episodes`` successful ones per env.
 
     Only successes are demonstrations; failed expert episodes are skipped.
-    The dataset's ``repo_id`` is the env id and its task string the env id.
-    ``progress(k)`` is called after each kept episode.
+    Several envs (a multitask policy's tasks) go into one dataset, each
+    episode's task string its env id; they must share observation shapes,
+    action size and control rate. The dataset's ``repo_id`` is
+    :func:`demo_repo_id`. ``progress(k)`` is called after each kept episode
+    (k counts over all envs).
     """
+    env_ids = [env_ids] if isinstance(env_ids, str) else list(env_ids)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if not env_ids or len(set(env_ids)) != len(env_ids):
+        raise ValueError(f"give one or more distinct env ids, got {env_ids}")
     root = Path(root)
-    spec = EpisodeSpec(env_id, seed, env_options={"obs_mode": obs_mode})
-    env = spec.make_env()
-    fps = int(env.metadata["render_fps"])  # control steps per second: 20 on the Panda, 50 on ALOHA
+    kept: list[tuple[str, EpisodeResult]] = []
+    attempts = 0
+    rates: dict[str, int] = {}
+    for env_id in env_ids:
+        results, tried, rates[env_id] = _record_one(env_id, episodes, seed, obs_mode,
+                                                   lambda done: progress and progress(len(kept) + done))
+        kept.extend((env_id, result) for result in results)
+        attempts += tried
+    if len(set(rates.values())) > 1:
+        raise ValueError(f"the envs run at different control rates {rates} (steps per second); one dataset needs one")
+    first = {key: values[0] for key, values in kept[0][1].observations.items()}
+    features = dataset_features(first, kept[0][1].actions.shape[1], obs_mode)
+    for env_id, result in kept:
+        shapes = {key: values.shape[1:] for key, values in result.observations.items()}
+        if shapes != {key: values.shape for key, values in first.items()} or result.actions.shape[1:] != \
+                kept[0][1].actions.shape[1:]:
+            raise ValueError(f"{env_id}: observations {shapes} and actions {result.actions.shape[1:]} differ from "
+                             f"{kept[0][0]}'s; a multitask dataset needs one layout")
+    write_lerobot_episodes((LeRobotEpisode(env_id, dataset_columns(r.observations, r.actions, obs_mode))
+                            for env_id, r in kept), features, root, repo_id=demo_repo_id(env_ids),
+                           fps=rates[env_ids[0]])
+    return DemoSummary(root, len(kept), sum(r.length for _, r in kept), attempts)
+
+
+def demo_repo_id(env_ids: Sequence[str]) -> str:
+    """The dataset name of demonstrations from ``env_ids``: the env id with ``/`` for ``:``, or ``failbench/multitask``."""
+    return env_ids[0].replace(":", "/") if len(env_ids) == 1 else "failbench/multitask"
+
+
+def _record_one(env_id: str, episodes: int, seed: int, obs_mode: ObsMode, progress: Callable[[int], None]
+                ) -> tuple[list[EpisodeResult], int, int]:
+    """``episodes`` successful expert episodes of one env, the seeds tried, and its control steps per second."""
+    env = EpisodeSpec(env_id, seed, env_options={"obs_mode": obs_mode}).make_env()
+    fps = int(env.metadata["render_fps"])  # control steps per second: 20 on the Panda, 50 on ALOHA, 80 on Sawyer
     kept: list[EpisodeResult] = []
     attempts = 0
     try:
@@ -51,12 +88,7 @@ def record_demos(env_id: str, episodes: int, root: str | Path, *, seed: int = 0,
                 raise RuntimeError(f"{env_id} seed {result.seed}: expert episode errored: {result.error}")
             if result.success:
                 kept.append(result)
-                if progress is not None:
-                    progress(len(kept))
+                progress(len(kept))
     finally:
         env.close()
-    first = {key: values[0] for key, values in kept[0].observations.items()}
-    features = dataset_features(first, kept[0].actions.shape[1], obs_mode)
-    write_lerobot_episodes((LeRobotEpisode(env_id, dataset_columns(r.observations, r.actions, obs_mode))
-                            for r in kept), features, root, repo_id=env_id.replace(":", "/"), fps=fps)
-    return DemoSummary(root, len(kept), sum(r.length for r in kept), attempts)
+    return kept, attempts, fps

@@ -10,8 +10,11 @@ gives natural failures (see the README's policy-diversity recipe).
 are its inputs and outputs: ``state_emb`` = the observation (``state`` then
 ``env_state``) in fixed, task-independent units, so that dimensions are
 comparable: joint positions and velocities divided by π, positions (names
-ending in ``_pos``) relative to the workspace centre (0.615, 0, 0) divided by
-0.2 m, other lengths divided by 0.05 m, quaternions unchanged;
+ending in ``_pos``) relative to the embodiment's workspace centre
+(:attr:`plugins.envs.tasks.Embodiment.workspace_centre`: (0.615, 0, 0) on the
+Panda) divided by 0.2 m, quaternions and entries that are already fractions
+(:data:`UNITLESS`: the Sawyer's finger opening, the Meta-World task one-hot)
+unchanged, other lengths divided by 0.05 m;
 ``action_emb`` = ``latent`` = the executed (noisy, clipped) action. One call
 per step (``exec_horizon`` 1), so both embeddings are per step (the
 contract's default ``embedding_rate``), no sampled chunks.
@@ -25,8 +28,9 @@ import numpy as np
 
 from harness.contracts import PolicyPlugin, StepRecord
 
-WORKSPACE_CENTRE = np.array([0.615, 0.0, 0.0])
 POSITION_SCALE, LENGTH_SCALE = 0.2, 0.05
+#: Observation entries already in [0, 1] (no length): the identity encoder leaves them as they are.
+UNITLESS = frozenset({"gripper", "task_onehot"})
 
 
 class ScriptedPolicy(PolicyPlugin):
@@ -42,7 +46,8 @@ class ScriptedPolicy(PolicyPlugin):
         self.noise = float(noise)
         self.expert = env.get_wrapper_attr("make_expert")()
         layouts = env.get_wrapper_attr("state_layout") + env.get_wrapper_attr("env_state_layout")
-        self._offset, self._scale = _normalisation(layouts)
+        centre = np.array(env.get_wrapper_attr("task").embodiment.workspace_centre)
+        self._offset, self._scale = _normalisation(layouts, centre)
         self._record: StepRecord | None = None
         self.reset(0)
 
@@ -66,15 +71,16 @@ class ScriptedPolicy(PolicyPlugin):
         return self._record
 
 
-def _normalisation(layout: tuple[tuple[str, int], ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-entry offset and scale of the identity encoder for an observation ``layout`` of (name, size)."""
+def _normalisation(layout: tuple[tuple[str, int], ...], centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-entry offset and scale of the identity encoder for an observation ``layout`` of (name, size), positions
+    centred on ``centre``."""
     offsets, scales = [], []
     for name, size in layout:
         if name in ("qpos", "qvel"):
             offset, scale = np.zeros(size), np.full(size, np.pi)
         elif name.endswith("_pos"):
-            offset, scale = WORKSPACE_CENTRE[:size], np.full(size, POSITION_SCALE)
-        elif name.endswith("_quat"):
+            offset, scale = centre[:size], np.full(size, POSITION_SCALE)
+        elif name.endswith("_quat") or name in UNITLESS:
             offset, scale = np.zeros(size), np.ones(size)
         else:
             offset, scale = np.zeros(size), np.full(size, LENGTH_SCALE)

@@ -17,7 +17,7 @@ gets policies with natural failures; see the README's recipe.
 from __future__ import annotations
 
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ import numpy as np
 from harness.atomic import atomic_directory
 from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo, make_config, policy_type
-from plugins.policies.demos import record_demos
+from plugins.policies.demos import demo_repo_id, record_demos
 from plugins.policies.features import ObsMode
 
 #: Called as ``progress(stage, done, total, loss)``; stage is ``"demos"`` or ``"train"`` (loss None for demos).
@@ -34,13 +34,15 @@ TrainProgress = Callable[[str, int, int, "float | None"], None]
 GRAD_CLIP_NORM = 10.0
 
 
-def train_policy(policy_id: str, env_id: str, out: str | Path, *, demos: int = 50, steps: int = 2000,
+def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *, demos: int = 50, steps: int = 2000,
                  batch_size: int = 32, seed: int = 0, obs_mode: ObsMode = "state",
                  overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None) -> CheckpointInfo:
     """Record demonstrations, train ``policy_id`` (``lerobot-act`` or ``lerobot-diffusion``) and save it at ``out``.
 
-    ``overrides`` set LeRobot config fields (``dim_model``, ``down_dims``,
-    ``chunk_size``, ...). ``out`` must not exist.
+    ``env_id`` may list several envs: a multitask policy, trained on ``demos``
+    demonstrations of each (the Meta-World tasks tell the policy which task
+    it is in through ``env_state``'s task one-hot). ``overrides`` set LeRobot
+    config fields (``dim_model``, ``down_dims``, ``chunk_size``, ...). ``out`` must not exist.
     """
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps
@@ -53,15 +55,17 @@ def train_policy(policy_id: str, env_id: str, out: str | Path, *, demos: int = 5
     if steps < 1 or batch_size < 1:
         raise ConfigurationError(f"steps and batch_size must be >= 1, got {steps} and {batch_size}")
     policy_type(policy_id)
+    env_ids = [env_id] if isinstance(env_id, str) else list(env_id)
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})
     with atomic_directory(out) as stage:
-        summary = record_demos(env_id, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
-                               progress=lambda done: report("demos", done, demos, None))
+        total = demos * len(env_ids)
+        summary = record_demos(env_ids, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
+                               progress=lambda done: report("demos", done, total, None))
         _seed_everything(seed)
-        probe = LeRobotDataset(env_id.replace(":", "/"), root=summary.root)
+        probe = LeRobotDataset(demo_repo_id(env_ids), root=summary.root)
         config = make_config(policy_id, probe.meta.features, **overrides)
-        dataset = LeRobotDataset(env_id.replace(":", "/"), root=summary.root,
+        dataset = LeRobotDataset(demo_repo_id(env_ids), root=summary.root,
                                  delta_timestamps=resolve_delta_timestamps(config, probe.meta))
         policy = get_policy_class(config.type)(config)
         preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
@@ -83,13 +87,14 @@ def train_policy(policy_id: str, env_id: str, out: str | Path, *, demos: int = 5
                 if step == steps:
                     break
         if not np.isfinite(loss_value):
-            raise FloatingPointError(f"{policy_id} on {env_id}: training loss became {loss_value} at step {step}")
+            raise FloatingPointError(f"{policy_id} on {', '.join(env_ids)}: training loss became {loss_value} at "
+                                     f"step {step}")
         policy.eval()
         policy.save_pretrained(stage)
         preprocess.save_pretrained(stage)
         postprocess.save_pretrained(stage)
-        info = CheckpointInfo(policy_id, env_id, obs_mode, summary.episodes, summary.frames, steps, batch_size,
-                              seed, loss_value, overrides)
+        info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, summary.episodes, summary.frames, steps,
+                              batch_size, seed, loss_value, overrides)
         info.write(stage)
     return info
 

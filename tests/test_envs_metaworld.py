@@ -191,6 +191,19 @@ def test_drop_opens_the_gripper_once_the_object_is_held(clean):
     assert objects[-1][2] < clean[1][0][2] + 0.01  # the object stays on the table
 
 
+@pytest.mark.parametrize("variant", ["ignore", "slip"])
+def test_phantom_grasp_never_lifts_the_object(clean, variant):
+    _, objects, _, infos = _run(_env(PICK), 3, f"phantom_grasp:variant={variant}:magnitude=1.0")
+    mode, onset = _labels(infos)
+    assert mode == "phantom_grasp" and onset is not None and not infos[-1]["success"]
+    table = clean[1][0][2]
+    assert clean[1][:, 2].max() > table + 0.02  # the clean run lifts it
+    if variant == "ignore":
+        assert objects[:, 2].max() < table + 0.02  # the gripper never closes on it
+    else:
+        assert objects[-1, 2] < table + 0.02  # held with no force (the fingers are heavily damped), it slips out
+
+
 def test_freeze_drift_and_observation_modes_are_labelled_from_their_onset(clean):
     seen, _, _, infos = _run(_env(PICK), 3, "freeze:onset=20:duration=30")
     hands = np.array([o["state"][:3] for o in seen])

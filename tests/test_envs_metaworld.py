@@ -17,7 +17,7 @@ import pytest
 import harness
 from harness.collect import EpisodeSpec, run_episode
 from plugins.envs import metaworld_tasks
-from plugins.envs.tasks import METAWORLD_ENV_STATE, SAWYER_STATE_LAYOUT, TASKS
+from plugins.envs.tasks import FAMILIES, METAWORLD_ENV_STATE, SAWYER_STATE_LAYOUT, TASKS
 from tests.helpers import EnvCache
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,6 +84,10 @@ def test_the_catalogue_lists_the_installed_tasks_and_splits():
     assert len(TASK_IDS) == 50 and set(TASK_IDS) <= set(harness.registered("envs"))
     assert all(spec.max_steps == 500 and spec.embodiment.name == "sawyer" for spec in TASKS
                if spec.simulator == "metaworld")
+    # Meta-World's push, reach, ... are families of their own: the Panda's keep their embodiment and layout
+    robots = {"maniskill": "panda", "pybullet": "panda", "aloha": "aloha", "metaworld": "sawyer"}
+    assert all(spec.embodiment.name == robots[spec.simulator] for spec in TASKS)
+    assert FAMILIES["push"].env_state != METAWORLD_ENV_STATE and FAMILIES["metaworld/push"].embodiment == "sawyer"
 
 
 def test_failbench_list_envs_shows_the_50_tasks():

@@ -43,5 +43,6 @@ MAX_STEPS = 500
 
 
 def family_name(task: str) -> str:
-    """The failbench family of a Meta-World task: its name without the version suffix (``pick-place``)."""
-    return task.rsplit("-v", 1)[0]
+    """The failbench family of a Meta-World task: ``metaworld/`` and its name without the version suffix
+    (``metaworld/pick-place``); the prefix keeps Meta-World's ``push`` apart from the Panda's."""
+    return "metaworld/" + task.rsplit("-v", 1)[0]

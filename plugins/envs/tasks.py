@@ -8,7 +8,7 @@ the Panda; transfer_cube and insertion on ALOHA). Tasks of one family have the
 same semantics, success definition, ``env_state`` layout and scripted expert
 in every simulator that offers them; that is what makes a ManiSkill → PyBullet
 transfer meaningful. Each of the 50 Meta-World tasks is its own family on the
-Sawyer arm (``pick-place`` for ``metaworld:pick-place-v3``), all with one
+Sawyer arm (``metaworld/pick-place`` for ``metaworld:pick-place-v3``), all with one
 ``env_state`` layout (:data:`METAWORLD_ENV_STATE`). Each family runs on one *embodiment* (:data:`EMBODIMENTS`),
 which fixes the ``state`` layout, the control modes and their action sizes:
 comparing across embodiments (Panda ↔ ALOHA) changes all three.
@@ -122,10 +122,14 @@ FAMILIES: dict[str, Family] = {family.name: family for family in (
 METAWORLD_ENV_STATE: tuple[tuple[str, int], ...] = (
     *_pose("object"), *_pose("object2"), ("goal_pos", 3), ("task_onehot", len(metaworld_tasks.TASK_NAMES)),
 )
-FAMILIES.update({family.name: family for family in (
+_METAWORLD_FAMILIES = {family.name: family for family in (
     Family(metaworld_tasks.family_name(task), METAWORLD_ENV_STATE, embodiment="sawyer",
            description=f"Meta-World's {task} on the Sawyer arm, its scripted expert and success test")
-    for task in metaworld_tasks.TASK_NAMES)})
+    for task in metaworld_tasks.TASK_NAMES)}
+if set(_METAWORLD_FAMILIES) & set(FAMILIES):
+    raise RuntimeError(f"Meta-World family names {sorted(set(_METAWORLD_FAMILIES) & set(FAMILIES))} collide with "
+                       "failbench's own")
+FAMILIES.update(_METAWORLD_FAMILIES)
 
 
 @dataclass(frozen=True)

@@ -20,16 +20,19 @@ def test_every_suite_matrix_loads_and_expands(suite):
 
 
 def test_the_metaworld_suite_runs_every_detector_on_its_unseen_task_protocols():
-    import harness
-
     matrix = load_matrix(next(path for path in SUITES if path.stem == "metaworld"))
     unseen = {protocol.name for protocol in matrix.protocols if protocol.kind == "unseen-task"}
     ran = {cell.detector_id for cell in expand(matrix) if cell.protocol.name in unseen}
-    assert len(unseen) == 2 and ran == set(harness.registered("detectors")) - _ablations()
+    assert len(unseen) == 2 and ran == _built_in_detectors() - _ablations()
+
+
+def _built_in_detectors() -> set[str]:
+    """The detector ids failbench's own plugin registers (other tests register more at run time)."""
+    from plugins import detectors
+
+    return {spec.id for spec in detectors.failbench_register_detectors()}
 
 
 def _ablations() -> set[str]:
     """Detector ids that are ablations of another detector (one metric, all eight, a logistic regression)."""
-    import harness
-
-    return {name for name in harness.registered("detectors") if name.startswith("info:")} | {"tri-info-8", "logreg"}
+    return {name for name in _built_in_detectors() if name.startswith("info:")} | {"tri-info-8", "logreg"}

@@ -109,7 +109,6 @@ class MetaWorldSimulation(Simulation):
         model = self.env.model
         self._nominal = {name: getattr(model, name).copy() for name in _RANDOMIZED}
         self._pads = [model.geom(name).id for name in _PADS]
-        self._finger_actuators = np.arange(model.nu)
         self._camera = model.camera(CAMERA).id
         self._onehot = np.zeros(len(TASK_NAMES))
         self._onehot[TASK_NAMES.index(task.name)] = 1.0
@@ -221,10 +220,11 @@ class MetaWorldSimulation(Simulation):
         mujoco.mj_forward(model, data)
 
     def set_grip_force_scale(self, scale: float) -> None:
-        # Position servos: force = kp * (ctrl - q) - kv * qdot; scaling kp (gain and bias) scales the grip force.
+        # The Sawyer's two actuators are the finger position servos, force = kp * (ctrl - q): scaling kp (in the
+        # gain and the bias) scales the grip force.
         model = self.env.model
-        model.actuator_gainprm[self._finger_actuators, 0] = self._nominal["actuator_gainprm"][:, 0] * scale
-        model.actuator_biasprm[self._finger_actuators, 1] = self._nominal["actuator_biasprm"][:, 1] * scale
+        model.actuator_gainprm[:, 0] = self._nominal["actuator_gainprm"][:, 0] * scale
+        model.actuator_biasprm[:, 1] = self._nominal["actuator_biasprm"][:, 1] * scale
 
     def render(self) -> np.ndarray:
         if self.env.render_mode != "rgb_array":

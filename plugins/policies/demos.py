@@ -40,29 +40,27 @@ def record_demos(env_ids: str | Sequence[str], episodes: int, root: str | Path, 
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not env_ids or len(set(env_ids)) != len(env_ids):
         raise ValueError(f"give one or more distinct env ids, got {env_ids}")
-    root = Path(root)
+    report = progress or (lambda done: None)
     kept: list[tuple[str, EpisodeResult]] = []
-    attempts = 0
-    rates: dict[str, int] = {}
+    attempts, rates = 0, dict[str, int]()
     for env_id in env_ids:
-        results, tried, rates[env_id] = _record_one(env_id, episodes, seed, obs_mode,
-                                                   lambda done: progress and progress(len(kept) + done))
+        results, tried = _record_one(env_id, episodes, seed, obs_mode, rates, lambda done: report(len(kept) + done))
+        if kept and _layout(results[0]) != _layout(kept[0][1]):
+            raise ValueError(f"{env_id}: observations and actions {_layout(results[0])} differ from "
+                             f"{kept[0][0]}'s {_layout(kept[0][1])}; a multitask dataset needs one layout")
         kept.extend((env_id, result) for result in results)
         attempts += tried
-    if len(set(rates.values())) > 1:
-        raise ValueError(f"the envs run at different control rates {rates} (steps per second); one dataset needs one")
     first = {key: values[0] for key, values in kept[0][1].observations.items()}
     features = dataset_features(first, kept[0][1].actions.shape[1], obs_mode)
-    for env_id, result in kept:
-        shapes = {key: values.shape[1:] for key, values in result.observations.items()}
-        if shapes != {key: values.shape for key, values in first.items()} or result.actions.shape[1:] != \
-                kept[0][1].actions.shape[1:]:
-            raise ValueError(f"{env_id}: observations {shapes} and actions {result.actions.shape[1:]} differ from "
-                             f"{kept[0][0]}'s; a multitask dataset needs one layout")
     write_lerobot_episodes((LeRobotEpisode(env_id, dataset_columns(r.observations, r.actions, obs_mode))
-                            for env_id, r in kept), features, root, repo_id=demo_repo_id(env_ids),
+                            for env_id, r in kept), features, Path(root), repo_id=demo_repo_id(env_ids),
                            fps=rates[env_ids[0]])
-    return DemoSummary(root, len(kept), sum(r.length for _, r in kept), attempts)
+    return DemoSummary(Path(root), len(kept), sum(r.length for _, r in kept), attempts)
+
+
+def _layout(result: EpisodeResult) -> tuple[dict[str, tuple[int, ...]], tuple[int, ...]]:
+    """The per-step shapes of an episode's observations and actions."""
+    return {key: values.shape[1:] for key, values in result.observations.items()}, result.actions.shape[1:]
 
 
 def demo_repo_id(env_ids: Sequence[str]) -> str:
@@ -70,11 +68,15 @@ def demo_repo_id(env_ids: Sequence[str]) -> str:
     return env_ids[0].replace(":", "/") if len(env_ids) == 1 else "failbench/multitask"
 
 
-def _record_one(env_id: str, episodes: int, seed: int, obs_mode: ObsMode, progress: Callable[[int], None]
-                ) -> tuple[list[EpisodeResult], int, int]:
-    """``episodes`` successful expert episodes of one env, the seeds tried, and its control steps per second."""
+def _record_one(env_id: str, episodes: int, seed: int, obs_mode: ObsMode, rates: dict[str, int],
+                progress: Callable[[int], None]) -> tuple[list[EpisodeResult], int]:
+    """``episodes`` successful expert episodes of one env and the seeds tried. The env's control rate (steps per
+    second) is added to ``rates``, and must equal the earlier envs' (checked before anything is recorded)."""
     env = EpisodeSpec(env_id, seed, env_options={"obs_mode": obs_mode}).make_env()
-    fps = int(env.metadata["render_fps"])  # control steps per second: 20 on the Panda, 50 on ALOHA, 80 on Sawyer
+    rates[env_id] = int(env.metadata["render_fps"])  # 20 on the Panda, 50 on ALOHA, 80 on Sawyer
+    if len(set(rates.values())) > 1:
+        env.close()
+        raise ValueError(f"the envs run at different control rates {rates} (steps per second); one dataset needs one")
     kept: list[EpisodeResult] = []
     attempts = 0
     try:
@@ -91,4 +93,4 @@ def _record_one(env_id: str, episodes: int, seed: int, obs_mode: ObsMode, progre
                 progress(len(kept))
     finally:
         env.close()
-    return kept, attempts, fps
+    return kept, attempts

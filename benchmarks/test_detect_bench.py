@@ -10,9 +10,11 @@ Run on one core: ``OMP_NUM_THREADS=1 taskset -c 1 .venv/bin/python -m pytest ben
 * ``act-step``: one ``policy.act(obs)`` of a default-size LeRobot ACT (dim_model 256, chunk 20), queried
   every step with temporal ensembling (the collection default), on PyBullet pick: the reference the
   monitor is compared to (goal: the monitor costs at most a fifth of it).
-* ``gru-epoch``: one training epoch over 300k steps (1,000 sequences x 300) at hidden 32 and 256.
-* ``tri-info-fit``: a default ``tri-info`` fit (VAE, hidden 256, 50 epochs) on 300 rollouts x 400 steps of
-  256-d embeddings (goal: <= 3 minutes on 2 cores), one round.
+* ``gru-epoch``: one epoch of the GRU's schedule (the optimiser steps of one pass in batches of whole
+  sequences) over 300k steps (1,000 sequences x 300) at hidden 32 and 256, backpropagating through whole
+  sequences (the default, one pass) and through 50-step parts (``truncation=50``: a sixth of a pass).
+* ``tri-info-fit``: a default ``tri-info`` fit (VAE at most 2,000 steps, hidden 256, 50 epochs) on 300 rollouts
+  x 400 steps of 256-d embeddings (goal: <= 3 minutes on 2 cores), one round.
 """
 
 from __future__ import annotations
@@ -71,14 +73,16 @@ def test_act_policy_step(benchmark, tmp_path):
 
 
 @pytest.mark.benchmark(group="gru-epoch")
+@pytest.mark.parametrize("truncation", [None, 50])
 @pytest.mark.parametrize("hidden", [32, 256])
-def test_gru_training_epoch_300k_steps(benchmark, hidden):
+def test_gru_training_epoch_300k_steps(benchmark, hidden, truncation):
     rng = np.random.default_rng(0)
     labels = np.arange(1000) % 2
     sequences = [rng.normal(size=300) + label * np.linspace(0, 1, 300) for label in labels]
-    gru = benchmark.pedantic(lambda: SignalGRU(hidden_size=hidden, epochs=1, batch_size=16).fit(sequences, labels),
+    gru = benchmark.pedantic(lambda: SignalGRU(hidden_size=hidden, epochs=1, batch_size=16,
+                                               truncation=truncation).fit(sequences, labels),
                              rounds=2, iterations=1)
-    assert len(gru.history_["loss"]) == 1
+    assert gru.updates_ == 63 and gru.passes_ == 1
 
 
 @pytest.mark.benchmark(group="tri-info-fit")

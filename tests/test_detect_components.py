@@ -57,15 +57,70 @@ def test_default_trains_every_epoch_on_every_rollout():
     assert gru.best_epoch_ == 6
 
 
-def test_min_updates_raises_the_epochs_of_a_small_training_set_only():
-    """``min_updates`` ties training to data size: 20 rollouts in batches of 8 are 3 steps an epoch, so 30 steps
-    need 10 epochs; a set large enough for ``epochs`` alone keeps ``epochs``."""
+def test_min_updates_raises_the_updates_of_a_small_training_set_only():
+    """``min_updates`` ties training to data size: 20 rollouts in batches of 8 are 3 steps a pass, so 4 epochs
+    are 12 steps and 30 steps take 10 passes; a set large enough for ``epochs`` alone keeps its 50 epochs' steps."""
     sequences, labels = _sequences(20)
     gru = SignalGRU(hidden_size=8, epochs=4, batch_size=8, min_updates=30).fit(sequences, labels)
-    assert gru.epochs_ == 10 and len(gru.history_["loss"]) == 10
-    assert SignalGRU(epochs=50, batch_size=16, min_updates=2000).epochs_for(180) == 167
-    assert SignalGRU(epochs=50, batch_size=16, min_updates=2000).epochs_for(1000) == 50
-    assert SignalGRU(epochs=50, batch_size=16).epochs_for(10) == 50
+    assert gru.updates_ == 30 and gru.passes_ == 10 and len(gru.history_["loss"]) == 10
+    assert SignalGRU(epochs=50, batch_size=16, min_updates=2000).updates_for(180) == 2000
+    assert SignalGRU(epochs=50, batch_size=16, min_updates=2000).updates_for(1000) == 50 * 63
+    assert SignalGRU(epochs=50, batch_size=16).updates_for(10) == 50
+
+
+def _long_sequences(n: int, length: int, seed: int = 0) -> tuple[list[np.ndarray], np.ndarray]:
+    """Rollouts whose failures drift upwards over ``length`` steps."""
+    rng = np.random.default_rng(seed)
+    labels = np.arange(n) % 2
+    return [rng.normal(size=length) + label * np.linspace(0, 2, length) for label in labels], labels
+
+
+def test_rollouts_no_longer_than_the_truncation_train_exactly_as_whole_sequences():
+    sequences, labels = _sequences(24)  # 20-39 steps
+    whole = SignalGRU(hidden_size=8, epochs=5, batch_size=8, truncation=None).fit(sequences, labels, seed=1)
+    parts = SignalGRU(hidden_size=8, epochs=5, batch_size=8, truncation=40).fit(sequences, labels, seed=1)
+    assert whole.updates_ == parts.updates_ == 15 and whole.passes_ == parts.passes_ == 5
+    for a, b in zip(whole.predict_proba(sequences), parts.predict_proba(sequences)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_truncation_spends_the_paper_s_updates_on_parts_of_long_rollouts():
+    """16 rollouts of 120 steps in batches of 8, parts of 40 steps: 6 epochs' 12 updates are 2 passes of 2 batches
+    x 3 parts; the model still learns, and differs from the whole-sequence fit."""
+    sequences, labels = _long_sequences(16, 120)
+    gru = SignalGRU(hidden_size=8, epochs=6, batch_size=8, truncation=40, learning_rate=1e-2).fit(sequences, labels)
+    assert gru.updates_ == 12 and gru.passes_ == 2 and len(gru.history_["loss"]) == 2
+    late = [p[-1] for p in gru.predict_proba(sequences)]
+    assert np.mean([p for p, y in zip(late, labels) if y]) > np.mean([p for p, y in zip(late, labels) if not y])
+    whole = SignalGRU(hidden_size=8, epochs=6, batch_size=8, truncation=None, learning_rate=1e-2).fit(
+        sequences, labels)
+    assert whole.passes_ == 6 and not np.allclose(late, [p[-1] for p in whole.predict_proba(sequences)])
+
+
+def test_a_part_without_a_scored_step_takes_no_update():
+    """The first 50 of 120 steps are unscored (NaN): of the three 40-step parts the first has no scored step."""
+    sequences, labels = _long_sequences(8, 120)
+    for sequence in sequences:
+        sequence[:50] = np.nan
+    gru = SignalGRU(hidden_size=8, epochs=4, batch_size=8, truncation=40).fit(sequences, labels)
+    assert gru.updates_ == 4 and gru.passes_ == 2
+
+
+def test_a_sequence_run_in_parts_with_its_carried_state_equals_the_whole_run():
+    import torch
+
+    sequences, labels = _long_sequences(4, 90)
+    model = SignalGRU(hidden_size=8, epochs=1, batch_size=4).fit(sequences, labels).model_
+    inputs = torch.as_tensor(np.stack(sequences)[:, :, None], dtype=torch.float32)
+    with torch.no_grad():
+        first, state = model.carry(inputs[:, :40], None)
+        second, _ = model.carry(inputs[:, 40:], state)
+        np.testing.assert_allclose(torch.cat([first, second], dim=1).numpy(), model(inputs).numpy(), atol=1e-6)
+
+
+def test_truncation_must_be_a_positive_number_of_steps():
+    with pytest.raises(ValueError, match="truncation must be"):
+        SignalGRU(truncation=0)
 
 
 def test_stepper_equals_batch_and_state_round_trips():

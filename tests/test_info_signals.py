@@ -74,6 +74,17 @@ def test_vae_trains_deterministically_and_round_trips(rollouts, tmp_path):
     assert loaded.get_params() == vae.get_params() and loaded.losses_ == vae.losses_
 
 
+def test_vae_takes_its_epochs_but_at_most_max_updates_steps(rollouts):
+    rows = sum(r.length for r in rollouts)
+    assert VAEProjection(epochs=3, batch_size=8).updates_for(rows) == 3 * -(-rows // 8)
+    capped = VAEProjection(epochs=3, batch_size=8, max_updates=5)
+    assert capped.updates_for(rows) == 5 and VAEProjection(epochs=3, max_updates=None).updates_for(10**6) == 3 * 3907
+    assert all(len(losses) == 1 for losses in capped.fit(rollouts).losses_.values())  # 5 steps: part of one pass
+    batches = -(-rows // 8)
+    fit = VAEProjection(epochs=3, batch_size=8, max_updates=batches + 1).fit(rollouts)
+    assert all(len(losses) == 2 for losses in fit.losses_.values())
+
+
 def test_vae_architecture_follows_the_paper(rollouts):
     vae = VAEProjection(epochs=1).fit(rollouts)
     linear = [m for m in vae.action_model_.encoder if type(m).__name__ == "Linear"]

@@ -37,11 +37,14 @@ FLOOR, DETECTOR, DEFAULT = "tri-info-summary", "tri-info", "default"
 
 
 def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
-    """``"label: key=value,key=value"`` → (label, params); values are read as int, float or kept as text."""
+    """``"label: key=value,key=value"`` → (label, params); values are read as None, int, float or kept as text."""
     label, _, assignments = text.partition(":")
     params: dict[str, Any] = {}
     for assignment in filter(None, (part.strip() for part in assignments.split(","))):
         key, _, value = assignment.partition("=")
+        if value.strip() == "None":
+            params[key.strip()] = None
+            continue
         for kind in (int, float):
             try:
                 params[key.strip()] = kind(value)

@@ -12,8 +12,25 @@ first full window) is fed as 0, takes no part in the loss, and its output is
 NaN; so the GRU starts from the same state for every rollout at its first
 scored step, and a rollout with no scored step takes no part in training.
 
-Adam, learning rate 1e-3, weight decay 1e-4, 50 epochs (the paper's) on
-every training rollout by default. Early stopping is an option
+Adam, learning rate 1e-3, weight decay 1e-4, and the optimiser steps of 50
+epochs (the paper's) in batches of 16 rollouts, on every training rollout by
+default.
+
+**Truncated backpropagation** (``truncation``, an option, off by default):
+a batch is run in consecutive parts of ``truncation`` steps, the hidden state
+carried from part to part with its gradient cut, and each part takes one
+optimiser step. Training still takes the paper's number of steps (``epochs``
+× batches of whole rollouts, :meth:`SignalGRU.updates_for`), so on rollouts
+longer than ``truncation`` it makes fewer passes over the data, each step
+costing a part instead of a whole rollout (at 400 steps and ``truncation=50``
+an eighth of the arithmetic); rollouts no longer than ``truncation`` train
+exactly as without it. It is off because it loses the signal on the
+Meta-World ACT source: in-domain, split seed 0, test AUC 0.538 with
+``truncation=50`` against 0.838 through whole rollouts (the summary floor:
+0.702; ``leaderboards/v1/floor-study/truncation.md``), while on the 90-step
+ManiSkill scripted source it gained (0.751 against 0.722 over two seeds).
+
+Early stopping is an option
 (``validation_fraction > 0``: a stratified validation split, ``patience``
 epochs without improvement, the best epoch's weights kept). It is off by
 default because the rule that ties training to data size here is measured:
@@ -67,8 +84,13 @@ def _module(input_dim: int, hidden_size: int, dropout: float) -> Any:
                                       nn.Linear(hidden_size // 2, 1))
 
         def forward(self, inputs):
-            hidden, _ = self.gru(inputs)
-            return self.head(hidden).squeeze(-1)
+            return self.carry(inputs, None)[0]
+
+        def carry(self, inputs, state):
+            """Logits at every step of ``inputs`` from hidden ``state`` (None: the start of the sequences), and
+            the hidden state after them, so that a sequence can be run in consecutive parts."""
+            hidden, last = self.gru(inputs, state)
+            return self.head(hidden).squeeze(-1), last
 
     return GRUClassifier()
 
@@ -107,17 +129,28 @@ def padded_batch(sequences: list[np.ndarray], dtype: Any) -> tuple[Any, Any]:
     return torch.as_tensor(batch, dtype=dtype), torch.as_tensor(mask, dtype=dtype)
 
 
+def _per_step_loss(logits: Any, target: Any, mask: Any) -> Any:
+    """The paper's loss on a batch: per-step BCE against each rollout's label, averaged over each rollout's scored
+    (``mask``) steps, then over the rollouts that have any."""
+    import torch
+
+    per_step = torch.nn.functional.binary_cross_entropy_with_logits(
+        logits, target[:, None].expand_as(logits), reduction="none")
+    counts = mask.sum(dim=1)
+    per_rollout = (per_step * mask).sum(dim=1) / counts.clamp(min=1.0)
+    return per_rollout[counts > 0].mean()
+
+
 class SignalGRU:
     """Sequence classifier with scikit-learn conventions: parameters in ``__init__``, learned attributes end in ``_``.
 
-    Learned: ``model_`` (float32 torch module), ``input_dim_``, ``history_``
-    (mean training loss per epoch and, with validation, ``val_loss``) and
-    ``best_epoch_``.
+    Learned: ``model_`` (float32 torch module), ``input_dim_``, ``updates_``,
+    ``passes_``, ``history_`` and ``best_epoch_`` (see :meth:`fit`).
     """
 
     def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
-                 patience: int = 10, min_updates: int = 0) -> None:
+                 patience: int = 10, min_updates: int = 0, truncation: int | None = None) -> None:
         self.hidden_size = hidden_size
         self.epochs = epochs
         self.batch_size = batch_size
@@ -127,10 +160,13 @@ class SignalGRU:
         self.validation_fraction = validation_fraction
         self.patience = patience
         self.min_updates = min_updates
+        self.truncation = truncation
+        if truncation is not None and truncation < 1:
+            raise ValueError(f"truncation must be a number of steps >= 1 or None (whole sequences), got {truncation}")
 
     #: The hyperparameters, in ``__init__`` order.
     PARAMS = ("hidden_size", "epochs", "batch_size", "learning_rate", "weight_decay", "dropout",
-              "validation_fraction", "patience", "min_updates")
+              "validation_fraction", "patience", "min_updates", "truncation")
 
     @classmethod
     def like(cls, owner: Any) -> SignalGRU:
@@ -141,7 +177,12 @@ class SignalGRU:
         return {name: getattr(self, name) for name in self.PARAMS}
 
     def fit(self, sequences: Sequence[np.ndarray], labels: Sequence[int], *, seed: int = 0) -> Self:
-        """Train on per-step ``sequences`` with trajectory ``labels`` (1 = failure)."""
+        """Train on per-step ``sequences`` with trajectory ``labels`` (1 = failure).
+
+        Learned besides the model: ``updates_`` (optimiser steps taken), ``passes_`` (passes over the training
+        rollouts, the last one possibly partial), ``history_`` (mean training loss per pass and, with
+        validation, ``val_loss``) and ``best_epoch_`` (the pass whose weights are kept).
+        """
         import torch
 
         sequences = _as_sequences(sequences)
@@ -161,28 +202,32 @@ class SignalGRU:
         target = torch.as_tensor(labels, dtype=torch.float32)
         self.history_: dict[str, list[float]] = {"loss": [], "val_loss": []}
         best = (np.inf, 0, None)
-        self.epochs_ = self.epochs_for(len(train_rows))
-        for epoch in range(self.epochs_):
+        budget = self.updates_for(len(train_rows))
+        self.updates_ = 0
+        while self.updates_ < budget:
             self.model_.train()
             order = train_rows[torch.randperm(len(train_rows), generator=generator).numpy()]
-            total = 0.0
+            total, seen = 0.0, 0
             for start in range(0, len(order), self.batch_size):
                 rows = order[start:start + self.batch_size]
-                loss = self._loss([sequences[i] for i in rows], target[rows])
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                total += loss.item() * len(rows)
-            self.history_["loss"].append(total / len(train_rows))
+                inputs, mask = padded_batch([sequences[i] for i in rows], torch.float32)
+                total += self._train_batch(optimizer, inputs, mask, target[rows], budget) * len(rows)
+                seen += len(rows)
+                if self.updates_ == budget:
+                    break
+            epoch = len(self.history_["loss"])
+            self.history_["loss"].append(total / seen)
             if len(val_rows):
                 self.model_.eval()
                 with torch.no_grad():
-                    val_loss = self._loss([sequences[i] for i in val_rows], target[val_rows]).item()
+                    inputs, mask = padded_batch([sequences[i] for i in val_rows], torch.float32)
+                    val_loss = _per_step_loss(self.model_(inputs), target[val_rows], mask).item()
                 self.history_["val_loss"].append(val_loss)
                 if val_loss < best[0]:
                     best = (val_loss, epoch, {k: v.clone() for k, v in self.model_.state_dict().items()})
                 elif epoch - best[1] >= self.patience:
                     break
+        self.passes_ = len(self.history_["loss"])
         if best[2] is not None:
             self.model_.load_state_dict(best[2])
         self.best_epoch_ = best[1] if best[2] is not None else len(self.history_["loss"]) - 1
@@ -190,11 +235,38 @@ class SignalGRU:
         self._inference = None
         return self
 
-    def epochs_for(self, n_train: int) -> int:
-        """Passes over ``n_train`` training rollouts: ``epochs``, raised so that the optimiser takes at least
-        ``min_updates`` steps (batches of ``batch_size``)."""
-        batches = math.ceil(n_train / self.batch_size)
-        return max(self.epochs, math.ceil(self.min_updates / batches))
+    def _train_batch(self, optimizer: Any, inputs: Any, mask: Any, target: Any, budget: int) -> float:
+        """Optimiser steps on one batch, one per ``truncation`` steps of it (the hidden state carried from part
+        to part, its gradient cut), until ``budget`` updates are taken; returns the batch's mean loss over the
+        parts it trained on. A part with no scored step takes no update."""
+        length = inputs.shape[1]
+        part = length if self.truncation is None else self.truncation
+        state, losses = None, []
+        for begin in range(0, length, part):
+            window = slice(begin, begin + part)
+            if not bool(mask[:, window].any()):
+                continue
+            logits, state = self.model_.carry(inputs[:, window], state)
+            loss = _per_step_loss(logits, target, mask[:, window])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            state = state.detach()
+            losses.append(loss.item())
+            self.updates_ += 1
+            if self.updates_ == budget:
+                break
+        return float(np.mean(losses))
+
+    def updates_for(self, n_train: int) -> int:
+        """Optimiser steps of a fit on ``n_train`` training rollouts: those of ``epochs`` passes in batches of
+        ``batch_size`` whole sequences (the paper's schedule), at least ``min_updates``.
+
+        With ``truncation`` every ``truncation`` steps of a batch take one of these updates, so a fit on long
+        rollouts takes the paper's number of optimiser steps in fewer passes over the data (each costs a
+        fraction of a whole-sequence step); rollouts no longer than ``truncation`` train exactly as without it.
+        """
+        return max(self.epochs * math.ceil(n_train / self.batch_size), self.min_updates)
 
     def _split(self, labels: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
         rows = np.arange(len(labels))
@@ -207,17 +279,6 @@ class SignalGRU:
             val.extend(members[:int(round(self.validation_fraction * len(members)))])
         val = np.sort(np.array(val, dtype=int))
         return np.setdiff1d(rows, val), val
-
-    def _loss(self, sequences: list[np.ndarray], target: Any) -> Any:
-        import torch
-
-        inputs, mask = padded_batch(sequences, torch.float32)
-        logits = self.model_(inputs)
-        per_step = torch.nn.functional.binary_cross_entropy_with_logits(
-            logits, target[:, None].expand_as(logits), reduction="none")
-        counts = mask.sum(dim=1)
-        per_rollout = (per_step * mask).sum(dim=1) / counts.clamp(min=1.0)
-        return per_rollout[counts > 0].mean()
 
     def _inference_model(self) -> Any:
         import copy
@@ -249,7 +310,8 @@ class SignalGRU:
         if not hasattr(self, "model_"):
             raise NotFittedError("SignalGRU is not fitted yet")
         return {"params": self.get_params(), "input_dim": self.input_dim_, "weights": self.model_.state_dict(),
-                "history": self.history_, "best_epoch": self.best_epoch_}
+                "history": self.history_, "best_epoch": self.best_epoch_, "updates": self.updates_,
+                "passes": self.passes_}
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> SignalGRU:
@@ -260,6 +322,7 @@ class SignalGRU:
         gru.model_.eval()
         gru.history_ = state["history"]
         gru.best_epoch_ = state["best_epoch"]
+        gru.updates_, gru.passes_ = state.get("updates"), state.get("passes")  # None: saved before they existed
         gru._inference = None
         return gru
 

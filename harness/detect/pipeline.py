@@ -80,7 +80,8 @@ class SignalFusionDetector(Detector):
     GRU hyperparameters are the subclass's ``__init__`` keywords
     ``hidden_size``, ``epochs``, ``batch_size``, ``learning_rate``,
     ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience``
-    (early stopping) and ``min_updates``; ``scaling`` and ``clip`` configure the
+    (early stopping), ``min_updates`` and ``truncation`` (steps per truncated
+    backpropagation update; see :class:`~harness.detect.gru.SignalGRU`); ``scaling`` and ``clip`` configure the
     :class:`~harness.info.MetricScaler`; ``fuse`` picks the signals to fuse
     (default: all), and can change after fitting with :meth:`with_fusion`.
     """
@@ -89,6 +90,7 @@ class SignalFusionDetector(Detector):
     clip: float | None
     patience: int
     min_updates: int
+    truncation: int | None
     hidden_size: int
     epochs: int
     batch_size: int

@@ -32,6 +32,8 @@ way.
 
 from __future__ import annotations
 
+import math
+
 import os
 from collections.abc import Sequence
 from typing import Any, Protocol, Self, runtime_checkable
@@ -212,16 +214,27 @@ class VAEProjection:
 
     Parameters: ``latent_dim`` (d_z), ``state_fields`` (one state-VAE branch
     per field, e.g. ``("state_emb", "obs_state")``), ``epochs``,
-    ``batch_size``, ``learning_rate`` (Adam), ``beta`` (KL weight) and
-    ``dropout``. Learned: ``losses_`` (mean training loss per epoch for
+    ``max_updates``, ``batch_size``, ``learning_rate`` (Adam), ``beta`` (KL
+    weight) and ``dropout``. Learned: ``losses_`` (mean training loss per epoch for
     ``"action"`` and ``"state"``), the two modules and the scalers.
+
+    Each VAE trains ``epochs`` passes over the training rows but at most
+    ``max_updates`` optimiser steps (2,000 by default; ``None``: no cap). The
+    paper gives no VAE budget; 30 passes suit a few thousand rows (a v1
+    protocol's VAE takes at most about 1,800 steps, one source of 300 × 50
+    rows, so the cap changes none of them) but at 300 rollouts × 400 steps
+    they are 14,000 steps and a quarter of a whole tri-info fit. Measured in
+    ``leaderboards/v1/floor-study/truncation.md`` (6× faster there; on the
+    160-step PyBullet source no loss of AUC).
     """
 
     def __init__(self, latent_dim: int = 7, state_fields: Sequence[str] = ("state_emb",), epochs: int = 30,
-                 batch_size: int = 256, learning_rate: float = 1e-3, beta: float = 0.01, dropout: float = 0.1) -> None:
+                 batch_size: int = 256, learning_rate: float = 1e-3, beta: float = 0.01, dropout: float = 0.1,
+                 max_updates: int | None = 2000) -> None:
         self.latent_dim = latent_dim
         self.state_fields = tuple(state_fields)
         self.epochs = epochs
+        self.max_updates = max_updates
         self.batch_size = batch_size
         self.learning_rate = learning_rate
         self.beta = beta
@@ -230,7 +243,7 @@ class VAEProjection:
     def get_params(self) -> dict[str, Any]:
         return {"latent_dim": self.latent_dim, "state_fields": list(self.state_fields), "epochs": self.epochs,
                 "batch_size": self.batch_size, "learning_rate": self.learning_rate, "beta": self.beta,
-                "dropout": self.dropout}
+                "dropout": self.dropout, "max_updates": self.max_updates}
 
     def fit(self, rollouts: RolloutSet, *, seed: int = 0) -> Self:
         import torch
@@ -253,6 +266,11 @@ class VAEProjection:
         }
         return self
 
+    def updates_for(self, rows: int) -> int:
+        """Optimiser steps each VAE takes on ``rows`` training rows: ``epochs`` passes, at most ``max_updates``."""
+        passes = self.epochs * math.ceil(rows / self.batch_size)
+        return passes if self.max_updates is None else min(passes, self.max_updates)
+
     def _train(self, model: Any, inputs: list[np.ndarray], generator: Any) -> list[float]:
         import torch
 
@@ -261,10 +279,13 @@ class VAEProjection:
         rows = len(tensors[0])
         losses = []
         model.train()
-        for _ in range(self.epochs):
+        updates, budget = 0, self.updates_for(rows)
+        while updates < budget:
             order = torch.randperm(rows, generator=generator)
-            total = 0.0
+            total, seen = 0.0, 0
             for start in range(0, rows, self.batch_size):
+                if updates == budget:
+                    break
                 batch = [t[order[start:start + self.batch_size]] for t in tensors]
                 mean, log_var = model.encode(batch)
                 noise = torch.randn(mean.shape, generator=generator)
@@ -275,8 +296,10 @@ class VAEProjection:
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
+                updates += 1
                 total += loss.item() * len(batch[0])
-            losses.append(total / rows)
+                seen += len(batch[0])
+            losses.append(total / seen)
         model.eval()
         return losses
 

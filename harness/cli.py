@@ -15,7 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 import harness
-from harness.errors import FailbenchError
+from harness.errors import ConfigurationError, FailbenchError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="failbench: benchmark harness for predicting failures of robot policies.")
@@ -411,18 +411,32 @@ def report_command(
 
 @_command(app, "publish")
 def publish_command(
-    run_dir: Annotated[Path, typer.Argument(help="The --out folder of `failbench run`.")],
+    sources: Annotated[list[Path], typer.Argument(help="The --out folder of `failbench run`, or published "
+                                                       "leaderboard folders to merge into one.")],
     out: Annotated[Path, typer.Option(help="Leaderboard folder, e.g. leaderboards/NAME.")],
     name: Annotated[Optional[str], typer.Option(help="Title of the leaderboard (default: the folder name).")] = None,
     notes: Annotated[Optional[Path], typer.Option(help="Markdown placed under the title: how the data was made, "
                                                        "the commands, a discussion.", exists=True,
                                                   dir_okay=False)] = None,
 ) -> None:
-    """Publish a run as a leaderboard: Markdown, CSV, JSON and a static HTML site (no network assets)."""
-    from harness.leaderboard import publish
+    """Publish a run as a leaderboard (Markdown, CSV, JSON and a static HTML site with no network assets), or
+    merge published leaderboards (suites run apart) into one, ranked over all of them."""
+    from harness.leaderboard import merge, publish
+    from harness.leaderboard.boards import is_board
 
-    published = publish(run_dir, out, name=name, notes=notes)
-    console.print(f"leaderboard -> {out}/README.md, {len(published.pages)} HTML pages ({out}/index.html)")
+    boards = [is_board(source) for source in sources]
+    if all(boards):
+        published = merge(sources, out, name=name, notes=notes)
+        what = f"{len(sources)} boards merged"
+    elif len(sources) == 1:
+        published = publish(sources[0], out, name=name, notes=notes)
+        what = "published"
+    else:
+        runs = [str(source) for source, board in zip(sources, boards) if not board]
+        raise ConfigurationError(f"publish takes one run folder, or published leaderboard folders to merge; "
+                                 f"{', '.join(runs)} {'is' if len(runs) == 1 else 'are'} not published boards "
+                                 f"(no leaderboard.json)")
+    console.print(f"leaderboard ({what}) -> {out}/README.md, {len(published.pages)} HTML pages ({out}/index.html)")
 
 
 @_command(app, "dashboard")

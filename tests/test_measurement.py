@@ -180,6 +180,29 @@ def test_paired_auc_gap_reads_the_interval_not_the_point():
     assert paired_auc_gap([(np.ones(4), np.ones(4), np.zeros(4))]).verdict == "undefined"
 
 
+def test_pooled_auc_is_the_mean_over_groups_with_an_interval_that_narrows_with_more_rollouts():
+    from harness.eval import binary_auc, pooled_auc
+
+    rng = np.random.default_rng(2)
+
+    def groups(n_groups, size):
+        out = []
+        for _ in range(n_groups):
+            labels = np.r_[np.zeros(size), np.ones(size)]
+            out.append((labels * 1.0 + rng.normal(size=2 * size), labels))
+        return out
+
+    few = groups(2, 15)
+    pooled = pooled_auc(few)
+    assert pooled.auc == pytest.approx(np.mean([binary_auc(y, s) for s, y in few]))
+    assert pooled.low < pooled.auc < pooled.high and pooled.rollouts == 60 and pooled.groups == 2
+    many = pooled_auc(groups(8, 60))
+    assert many.high - many.low < (pooled.high - pooled.low) / 2
+    one_class = pooled_auc(few + [(np.ones(5), np.zeros(5))])
+    assert one_class.groups == 2 and one_class.auc == pooled.auc
+    assert np.isnan(pooled_auc([(np.ones(5), np.zeros(5))]).auc)
+
+
 def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     """The floor table joins a detector's and its floor's test rollouts per seed, and flags only a real gap.
 
@@ -209,3 +232,47 @@ def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     row = table.iloc[0]
     assert row["detector"] == "det" and row["floor"] == "det-floor" and row["n"] == 2 and row["rollouts"] == 100
     assert row["gap_high"] < 0 and row["verdict"] == "below" and bool(row["below_floor"])
+
+
+def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the_references_unranked():
+    """Two kinds, two protocols of one kind, two seeds: a strong, a weak and a reference detector. Each row's AUC is
+    the mean of its cells' AUCs on their test rollouts, with an interval around it; the reference has no rank."""
+    import pandas as pd
+
+    from harness.eval import binary_auc, max_pooled
+    from harness.report.tables import auc_table, pooled_scores, ranking_table
+
+    rng = np.random.default_rng(3)
+    cells, rollouts, cell_aucs = [], [], {}
+    layout = (("in-domain", "id: a"), ("in-domain", "id: b"), ("cross-task", "ct: a"))
+    for kind, protocol in layout:
+        for seed in (0, 1):
+            labels = np.r_[np.zeros(30), np.ones(30)]
+            for detector, strength, reference in (("strong", 2.0, None), ("weak", 0.3, None),
+                                                  ("oracle", 3.0, "ceiling")):
+                if kind == "cross-task" and detector == "weak":
+                    continue  # n/a there: one kind covers fewer detectors
+                cell = f"{detector}-{protocol}-{seed}"
+                curves = [np.r_[strength * label + rng.normal(size=5), np.nan] for label in labels]
+                cell_aucs[cell] = binary_auc(labels, max_pooled([c[:5] for c in curves]))
+                cells.append({"rule": "fcp", "cell": cell, "protocol_label": protocol, "kind": kind,
+                              "detector": detector, "seed": seed, "auc": cell_aucs[cell], "reference": reference})
+                rollouts += [{"cell": cell, "episode_id": f"e{i}", "label": int(y), "scores": c, "scored_length": 5}
+                             for i, (y, c) in enumerate(zip(labels, curves))]
+    cells = pd.DataFrame(cells)
+    pooled = pooled_scores(cells, pd.DataFrame(rollouts))
+    assert len(pooled) == 16 * 60 and set(pooled["kind"]) == {"in-domain", "cross-task"}
+    table = ranking_table(pooled)
+    assert list(zip(table["kind"], table["detector"])) == [
+        ("cross-task", "strong"), ("cross-task", "oracle"),
+        ("in-domain", "strong"), ("in-domain", "weak"), ("in-domain", "oracle")]
+    assert table["rank"].isna().tolist() == [False, True, False, False, True]
+    assert table["rank"].dropna().tolist() == [1, 1, 2]
+    row = table[(table["kind"] == "in-domain") & (table["detector"] == "weak")].iloc[0]
+    expected = np.mean([cell_aucs[f"weak-{p}-{s}"] for p in ("id: a", "id: b") for s in (0, 1)])
+    assert row["auc"] == pytest.approx(expected) and row["auc_low"] < row["auc"] < row["auc_high"]
+    assert (row["protocols"], row["cells"], row["rollouts"]) == (2, 4, 240)
+    per_protocol = auc_table(cells, pooled).set_index(["detector", "protocol_label"])
+    assert per_protocol.loc[("strong", "ct: a"), "auc_mean"] == pytest.approx(
+        np.mean([cell_aucs["strong-ct: a-0"], cell_aucs["strong-ct: a-1"]]))
+    assert per_protocol.loc[("strong", "ct: a"), "auc_low"] < per_protocol.loc[("strong", "ct: a"), "auc_high"]

@@ -192,7 +192,13 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
             expected = "above" if row["gap_low"] > 0 else "below" if row["gap_high"] < 0 else "indistinguishable"
             assert row["verdict"] == expected
     markdown = (out / "README.md").read_text()
-    assert "## AUC (mean ± std over seeds)" in markdown and "tri-info[window=10]" in markdown
+    assert "## AUC (mean ± std over seeds [95% interval])" in markdown and "tri-info[window=10]" in markdown
+    assert markdown.index("## Ranking per protocol kind") < markdown.index("## AUC")  # the ranked table first
+    ranking = pd.DataFrame(board["tables"]["ranking"])
+    for kind, rows in ranking.groupby("kind"):
+        ranked = rows.dropna(subset=["rank"])
+        assert ranked["rank"].tolist() == sorted(ranked["rank"]) and ranked["auc"].is_monotonic_decreasing
+    assert (auc["auc_low"] <= auc["auc_mean"] + 1e-12).all() and (auc["auc_mean"] <= auc["auc_high"] + 1e-12).all()
     assert "α = 0.2" in markdown and "native rule" in markdown and "Cells not scored" in markdown
     assert "## Paired test: each detector against the best other detector (AUC)" in markdown
     assert markdown.index("How this was made") < markdown.index("## AUC")
@@ -271,6 +277,70 @@ def test_dashboard_and_gallery(run, tmp_path):
         episode_view(run, "no-such-episode", detector="tri-info[window=10]", protocol="id-a", seed=0)
     with pytest.raises(DashboardError, match="not calibrated"):
         episode_view(run, None, detector="stac", protocol="id-a", seed=0, alpha=0.5)
+
+
+def _as_another_suite(board: Path, suffix: str) -> None:
+    """Rename a published board's protocols (labels, pooled scores, BA figures) as another suite's would be."""
+    from harness.report import POOLED_FILE, slug
+
+    saved = json.loads((board / "leaderboard.json").read_text())
+    labels = sorted({row["protocol_label"] for row in saved["tables"]["auc"]}, key=len, reverse=True)
+    text = (board / "leaderboard.json").read_text()
+    for label in labels:
+        text = text.replace(f'"{label}"', f'"{label}{suffix}"')
+    (board / "leaderboard.json").write_text(text)
+    pooled = pd.read_parquet(board / "report" / POOLED_FILE)
+    pooled["protocol_label"] = pooled["protocol_label"] + suffix
+    pooled.to_parquet(board / "report" / POOLED_FILE, index=False)
+    for label in labels:
+        (board / "report" / f"ba_{slug(label)}.png").rename(board / "report" / f"ba_{slug(label + suffix)}.png")
+
+
+def test_published_suites_merge_into_one_board_ranked_over_all_of_them(run, tmp_path):
+    from harness.leaderboard import merge
+    from harness.leaderboard.boards import BoardError
+    from harness.report import POOLED_FILE
+    from harness.report.tables import ranking_table
+
+    first, second = tmp_path / "suite-a", tmp_path / "suite-b"
+    publish(run, first, name="suite-a", store_figures=False)
+    publish(run, second, name="suite-b", store_figures=False)
+    with pytest.raises(BoardError, match="is in both"):  # the same protocols twice
+        merge([first, second], tmp_path / "clash")
+    _as_another_suite(second, " (b)")
+    runner = CliRunner()
+    result = runner.invoke(app, ["publish", str(first), str(second), "--out", str(tmp_path / "v2")])
+    assert result.exit_code == 0, result.output
+    assert "2 boards merged" in result.output
+    merged = tmp_path / "v2"
+    board = json.loads((merged / "leaderboard.json").read_text())
+    assert [suite["name"] for suite in board["suites"]] == ["suite-a", "suite-b"]
+    assert set(board["stores"]) == {f"suite-{x}/{store}" for x in "ab" for store in json.loads(
+        (first / "leaderboard.json").read_text())["stores"]}
+    one = json.loads((first / "leaderboard.json").read_text())
+    for table in ("auc", "floor", "best_other", "alpha", "calibration"):  # per protocol: the boards side by side
+        assert len(board["tables"][table]) == 2 * len(one["tables"][table])
+    pooled = pd.concat([pd.read_parquet(b / "report" / POOLED_FILE) for b in (first, second)], ignore_index=True)
+    expected = ranking_table(pooled)
+    ranking = pd.DataFrame(board["tables"]["ranking"])
+    assert ranking["detector"].tolist() == expected["detector"].tolist()
+    np.testing.assert_allclose(ranking["auc"], expected["auc"])
+    alone = pd.DataFrame(one["tables"]["ranking"]).set_index(["kind", "detector"])
+    for row in ranking.itertuples():  # every kind now spans both suites' protocols
+        assert row.protocols == 2 * alone.loc[(row.kind, row.detector), "protocols"]
+        assert row.auc_low <= row.auc <= row.auc_high
+    markdown = (merged / "README.md").read_text()
+    assert markdown.index("## Ranking per protocol kind") < markdown.index("## AUC")
+    assert "## Tri-Info metric sets" in markdown  # the plugin section, over both boards
+    figures = {p.name for p in (merged / "report").glob("*.png")}
+    assert {"ba_id-a.png", "ba_id-a-b.png"} <= figures
+    assert any(name.endswith(".suite-a.png") for name in figures)  # a name both boards drew, kept twice
+    assert (merged / "protocols" / "id-a-b.html").is_file() and (merged / "index.html").is_file()
+    result = runner.invoke(app, ["publish", str(first), str(run), "--out", str(tmp_path / "mixed")])
+    assert result.exit_code == 2 and "not published boards" in result.output and str(run) in result.output
+    (first / "report" / POOLED_FILE).unlink()  # as a board published before boards kept their pooled scores
+    with pytest.raises(BoardError, match="published by an older failbench"):
+        merge([first, second], tmp_path / "old")
 
 
 def test_cli_report_publish_and_dashboard(run, tmp_path):

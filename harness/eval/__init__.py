@@ -23,6 +23,7 @@ from harness.eval.metrics import (
     AlarmStats,
     CalibrationCheck,
     PairedGap,
+    PooledAUC,
     alarm_stats,
     auc_max_pooled,
     auc_per_step,
@@ -35,16 +36,18 @@ from harness.eval.metrics import (
     max_pooled,
     mean_std,
     paired_auc_gap,
+    pooled_auc,
     task_min_lengths,
     truncate_to_task_min_length,
     unscored_count,
 )
 
 __all__ = [
-    "ALPHAS", "PROGRESS_POINTS", "AlarmStats", "CalibrationCheck", "EvalResult", "PairedGap", "alarm_stats",
+    "ALPHAS", "PROGRESS_POINTS", "AlarmStats", "CalibrationCheck", "EvalResult", "PairedGap", "PooledAUC",
+    "alarm_stats",
     "alpha_table", "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "binary_auc", "bootstrap_ci",
     "calibration_check", "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std",
-    "paired_auc_gap", "task_min_lengths", "truncate_to_task_min_length", "unscored_count",
+    "paired_auc_gap", "pooled_auc", "task_min_lengths", "truncate_to_task_min_length", "unscored_count",
 ]
 
 

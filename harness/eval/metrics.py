@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -224,10 +225,47 @@ def paired_auc_gap(groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], 
     not of two independent AUCs; the statistic is the mean over groups. Two detectors on ~30 test rollouts differ
     by ±0.1 in AUC by chance alone, which is why a floor is judged by this interval, not by the point gap.
     """
+    point, low, high, rollouts = _mean_over_groups(
+        [((_floats(first), _floats(second)), labels) for first, second, labels in groups],
+        lambda scores, rows, positives: _auc_of_rows(scores[0], rows, positives) - _auc_of_rows(scores[1], rows,
+                                                                                                positives),
+        n_boot, seed, level)
+    return PairedGap(point, low, high, rollouts)
+
+
+@dataclass(frozen=True)
+class PooledAUC:
+    """The mean AUC over groups (the seeds of a protocol, or every cell of a protocol kind) with its stratified
+    bootstrap ``level`` interval, over ``rollouts`` test rollouts in ``groups`` groups."""
+
+    auc: float
+    low: float
+    high: float
+    rollouts: int
+    groups: int
+
+
+def pooled_auc(groups: Sequence[tuple[np.ndarray, np.ndarray]], *, n_boot: int = 2000, seed: int = 0,
+               level: float = 0.95) -> PooledAUC:
+    """The mean over ``groups`` (one ``(scores, labels)`` per cell: pooled per-rollout scores and labels) of the
+    AUC, with a stratified bootstrap interval: each resample draws every group's successes and failures with
+    replacement and takes the mean of the groups' AUCs. Groups with one class only are left out."""
+    usable = [(_floats(scores), labels) for scores, labels in groups if len(np.unique(labels)) == 2]
+    point, low, high, rollouts = _mean_over_groups(usable, lambda scores, rows, positives: _auc_of_rows(
+        scores, rows, positives), n_boot, seed, level)
+    return PooledAUC(point, low, high, rollouts, len(usable))
+
+
+def _mean_over_groups(groups: Sequence[tuple[Any, np.ndarray]],
+                      statistic: Callable[[Any, np.ndarray, int], np.ndarray], n_boot: int, seed: int,
+                      level: float) -> tuple[float, float, float, int]:
+    """``statistic(scores, rows, positives)`` of every group on its rollouts and on ``n_boot`` stratified
+    resamples of them (rows of rollout indices, the last ``positives`` failures); the mean over groups, its
+    percentile interval and the number of rollouts. Groups with one class only are skipped."""
     rng = np.random.default_rng(seed)
     point, resampled, rollouts = [], [], 0
-    for first, second, labels in groups:
-        first, second, labels = (np.asarray(v, dtype=np.float64) for v in (first, second, labels))
+    for scores, labels in groups:
+        labels = np.asarray(labels, dtype=np.float64)
         negatives, positives = np.flatnonzero(labels == 0), np.flatnonzero(labels == 1)
         if len(negatives) == 0 or len(positives) == 0:
             continue
@@ -235,13 +273,17 @@ def paired_auc_gap(groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], 
         rows = np.hstack([negatives, positives])[None, :]
         draws = np.hstack([rng.choice(negatives, (n_boot, len(negatives))),
                            rng.choice(positives, (n_boot, len(positives)))])
-        point.append(_auc_of_rows(first, rows, len(positives)) - _auc_of_rows(second, rows, len(positives)))
-        resampled.append(_auc_of_rows(first, draws, len(positives)) - _auc_of_rows(second, draws, len(positives)))
+        point.append(statistic(scores, rows, len(positives))[0])
+        resampled.append(statistic(scores, draws, len(positives)))
     if not point:
-        return PairedGap(float("nan"), float("nan"), float("nan"), 0)
+        return float("nan"), float("nan"), float("nan"), 0
     tail = (1 - level) / 2 * 100
     low, high = np.percentile(np.mean(resampled, axis=0), [tail, 100 - tail])
-    return PairedGap(float(np.mean(point)), float(low), float(high), rollouts)
+    return float(np.mean(point)), float(low), float(high), rollouts
+
+
+def _floats(values: Sequence[float] | np.ndarray) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64)
 
 
 def _auc_of_rows(scores: np.ndarray, rows: np.ndarray, positives: int) -> np.ndarray:

@@ -75,11 +75,24 @@ class Views:
     protocols: list[str]
 
     # -- the leaderboard tables ------------------------------------------------------------------
+    def ranking(self) -> pd.DataFrame:
+        """The ranking per protocol kind: rank, detector, mean AUC [95% interval] over the kind's cells, and how
+        many protocols and cells it covers; each kind's references (ceiling, floor) after its ranked rows."""
+        table = self.report.tables.get("ranking", pd.DataFrame())
+        if table.empty:
+            return pd.DataFrame()
+        return pd.DataFrame({
+            "kind": table["kind"], "rank": table["rank"],
+            "detector": [d if pd.isna(r) else f"{d} ({r})" for d, r in zip(table["detector"], table["reference"])],
+            "AUC [95%]": [_with_interval(a, low, high) for a, low, high in
+                          zip(table["auc"], table["auc_low"], table["auc_high"])],
+            "protocols": table["protocols"], "cells": table["cells"], "test rollouts": table["rollouts"]})
+
     def auc(self, detector: str | None = None, protocol: str | None = None) -> pd.DataFrame:
-        """Mean ± std AUC per detector and protocol: the detectors by mean AUC, then the references (the
-        ceiling and the floor), which are not ranked."""
+        """Mean ± std AUC per detector and protocol with the 95% interval of the mean: the detectors by mean
+        AUC, then the references (the ceiling and the floor), which are not ranked."""
         table = self.report.tables["auc"]
-        wide = mean_std_pivot(table, "detector", "protocol_label", "auc")
+        wide = mean_std_pivot(table, "detector", "protocol_label", "auc", interval=("auc_low", "auc_high"))
         order = table.groupby("detector")["auc_mean"].mean().sort_values(ascending=False).index
         references = set(table.loc[table["reference"].notna(), "detector"])
         order = [d for d in order if d not in references] + [d for d in order if d in references]
@@ -166,9 +179,23 @@ class Views:
 
     def sections(self, detector: str | None = None, protocol: str | None = None) -> list[Section]:
         """Every table of a page: the whole leaderboard, or one detector's or one protocol's share of it."""
-        sections = [Section("AUC (mean ± std over seeds)", self.auc(detector, protocol),
-                            "Max-pooled score AUC on the test rollouts; higher is better. Reference detectors "
-                            "(a ceiling on privileged state, a chance floor) are listed last and not ranked.")]
+        sections = []
+        ranking = self.ranking()
+        if detector is None and protocol is None and not ranking.empty:
+            sections.append(Section("Ranking per protocol kind", ranking,
+                                    "Mean max-pooled AUC over every protocol and seed of the kind, with the "
+                                    "stratified bootstrap 95% interval of that mean (every cell's test rollouts "
+                                    "resampled, the splits held fixed: it is the test sets' noise, not the "
+                                    "spread between seeds, which the AUC table's ± shows); rank 1 is the "
+                                    "highest. The ceiling (privileged state, not "
+                                    "deployable) and the chance floor are shown under each kind and not ranked. "
+                                    "Overlapping intervals do not settle an order: the paired tests against the "
+                                    "best other detector below do, per protocol."))
+        sections.append(Section("AUC (mean ± std over seeds [95% interval])", self.auc(detector, protocol),
+                                "Max-pooled score AUC on the test rollouts; higher is better. The interval is the "
+                                "stratified bootstrap 95% interval of the mean over seeds, with each seed's split "
+                                "held fixed (the ± is the spread between seeds). Reference detectors "
+                                "(a ceiling on privileged state, a chance floor) are listed last and not ranked."))
         headroom = self.headroom(detector, protocol)
         if not headroom.empty:
             sections.append(Section("Share of the ceiling-over-chance gap closed", headroom,
@@ -251,6 +278,13 @@ class Views:
                 lines += [section.note, ""]
         lines += ["## Figures", ""] + [f"![{name}](report/{name})" for name in self.figures()] + [""]
         return "\n".join(lines)
+
+
+def _with_interval(value: float, low: float, high: float) -> str:
+    """``0.71 [0.65, 0.77]``; just the value where the interval is undefined."""
+    if pd.isna(value):
+        return MISSING
+    return f"{value:.2f}" if pd.isna(low) or pd.isna(high) else f"{value:.2f} [{low:.2f}, {high:.2f}]"
 
 
 def _select(wide: pd.DataFrame, detector: str | None, protocol: str | None) -> pd.DataFrame:

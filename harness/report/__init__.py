@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from harness.atomic import atomic_write_text
+from harness.atomic import atomic_write, atomic_write_text
 from harness.errors import FailbenchError, RunDirectoryError
 from harness.report import figures, tables
 from harness.report.frame import cells_frame, plugins_frame, rollouts_frame, status_frame
@@ -28,6 +28,10 @@ from harness.results import RunManifest
 from harness.rundir import read_run
 
 __all__ = ["Report", "ReportSectionError", "RunDirectoryError", "build_tables", "write_report"]
+
+
+#: The report's file of every test rollout's max-pooled score (:attr:`Report.pooled`).
+POOLED_FILE = "pooled_scores.parquet"
 
 
 class ReportSectionError(FailbenchError, ValueError):
@@ -39,13 +43,16 @@ class Report:
     """The tables of a run, and the files written for them.
 
     ``tables`` holds the core tables and every section's by name; ``sections`` maps each plugin section
-    that applied (its registry id) to its tables, in order, for the leaderboard's pages.
+    that applied (its registry id) to its tables, in order, for the leaderboard's pages; ``pooled`` is every
+    test rollout's max-pooled score (:func:`harness.report.tables.pooled_scores`), written as
+    ``pooled_scores.parquet``. ``manifest`` is the run's, None for a board merged from published ones.
     """
 
     tables: dict[str, pd.DataFrame]
-    manifest: RunManifest
+    manifest: RunManifest | None
     files: dict[str, list[str]] = field(default_factory=lambda: {"csv": [], "png": [], "empty": []})
     sections: dict[str, list[ReportTable]] = field(default_factory=dict)
+    pooled: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=tables.POOLED_COLUMNS))
 
 
 def build_tables(run_dir: str | os.PathLike[str], *, read_stores: bool = True, seed: int = 0,
@@ -62,10 +69,12 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
     manifest, results = run_result.manifest, run_result.cells
     cells = cells_frame(results)
     rollouts = rollouts_frame(run_dir, results)
+    pooled = tables.pooled_scores(cells, rollouts)
     built = {
         "status": status_frame(results),
         "plugins": plugins_frame(results),
-        "auc": tables.auc_table(cells),
+        "ranking": tables.ranking_table(pooled),
+        "auc": tables.auc_table(cells, pooled),
         "alpha": tables.alpha_table(cells),
         "ba_curves": tables.ba_curve_table(cells),
         "calibration": tables.calibration_table(cells),
@@ -79,7 +88,7 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
         "attribution_confusion": tables.attribution_confusion(rollouts),
         "lead_time": tables.lead_time_table(rollouts),
     }
-    report = Report(built, manifest)
+    report = Report(built, manifest, pooled=pooled)
     run = RunTables(Path(run_dir), manifest, cells, rollouts, _store_paths(manifest), read_stores, seed, progress)
     applied = []
     for section_id, section in _sections():
@@ -139,6 +148,7 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
         path = out / f"{name}.csv"
         _write_csv(table, path)
         report.files["csv"].append(path.name)
+    atomic_write(out / POOLED_FILE, lambda path: report.pooled.to_parquet(path, index=False))
     curves = report.tables["ba_curves"]
     for protocol in progress(sorted(curves["protocol_label"].unique()), "BA curves"):
         report.files["png"].append(figures.plot_ba_curves(curves, protocol, out / f"ba_{slug(protocol)}.png").name)

@@ -33,22 +33,90 @@ def mean_std(frame: pd.DataFrame, by: Sequence[str], value: str) -> pd.DataFrame
 
 
 def mean_std_pivot(table: pd.DataFrame, index: str | list[str], columns: str | list[str], value: str,
-                   digits: int = 2) -> pd.DataFrame:
-    """A wide table of "mean ± std" strings (just the mean for one seed)."""
+                   digits: int = 2, interval: tuple[str, str] | None = None) -> pd.DataFrame:
+    """A wide table of "mean ± std" strings (just the mean for one seed), followed by "[low, high]" from the
+    ``interval`` columns where they are given and defined."""
     def cell(row: pd.Series) -> str:
         mean, std = row[f"{value}_mean"], row[f"{value}_std"]
         if pd.isna(mean):
             return "–"
-        return f"{mean:.{digits}f}" if pd.isna(std) else f"{mean:.{digits}f} ± {std:.{digits}f}"
+        text = f"{mean:.{digits}f}" if pd.isna(std) else f"{mean:.{digits}f} ± {std:.{digits}f}"
+        if interval is not None and not (pd.isna(row[interval[0]]) or pd.isna(row[interval[1]])):
+            text += f" [{row[interval[0]]:.{digits}f}, {row[interval[1]]:.{digits}f}]"
+        return text
 
     text = table.assign(_text=table.apply(cell, axis=1))
     return text.pivot_table(index=index, columns=columns, values="_text", aggfunc="first").fillna("–")
 
 
-def auc_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """AUC (max-pooled score) per detector and protocol, with each reference detector's role (``reference``:
-    ceiling or floor; empty for the detectors a board ranks)."""
-    return mean_std(one_row_per_cell(cells), ["detector", "protocol_label", "reference"], "auc")
+#: The columns of :func:`pooled_scores`: one row per test rollout of every ok cell.
+POOLED_COLUMNS = ["cell", "protocol_label", "kind", "detector", "reference", "seed", "episode_id", "label",
+                  "pooled"]
+
+
+def pooled_scores(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
+    """Every ok cell's test rollouts with their max-pooled score (``pooled``) and label, beside the cell's
+    protocol, kind, detector, reference role and seed: what the AUCs and their intervals are computed from.
+    A published board keeps it (``report/pooled_scores.parquet``) so that boards can be merged and ranked
+    together without their runs."""
+    per_cell = one_row_per_cell(cells)
+    if per_cell.empty or rollouts.empty:
+        return pd.DataFrame(columns=POOLED_COLUMNS)
+    meta = per_cell[["cell", "protocol_label", "kind", "detector", "reference", "seed"]]
+    frames = [frame.reset_index()[["episode_id", "label", "pooled"]].assign(cell=cell)
+              for cell, frame in _pooled_by_cell(rollouts).items()]
+    return pd.concat(frames, ignore_index=True).merge(meta, on="cell")[POOLED_COLUMNS]
+
+
+def auc_table(cells: pd.DataFrame, pooled: pd.DataFrame) -> pd.DataFrame:
+    """AUC (max-pooled score) per detector and protocol: mean and std over seeds, with each reference detector's
+    role (``reference``: ceiling or floor; empty for the detectors a board ranks) and ``auc_low``/``auc_high``,
+    the stratified bootstrap 95% interval of the mean over seeds (:func:`harness.eval.pooled_auc`, resampling
+    every seed's test rollouts; ``pooled`` is :func:`pooled_scores`)."""
+    table = mean_std(one_row_per_cell(cells), ["detector", "protocol_label", "reference"], "auc")
+    intervals = _pooled_intervals(pooled, ["detector", "protocol_label"]).drop(columns="auc_pooled")
+    return table.merge(intervals, on=["detector", "protocol_label"], how="left")
+
+
+RANKING_COLUMNS = ["kind", "rank", "detector", "reference", "auc", "auc_low", "auc_high", "protocols", "cells",
+                   "rollouts"]
+
+
+def ranking_table(pooled: pd.DataFrame) -> pd.DataFrame:
+    """The ranking per protocol kind, from :func:`pooled_scores` (of one run, or of several published boards):
+    each detector's mean AUC over its cells of that kind (every protocol and seed), with the stratified
+    bootstrap 95% interval of that mean, the number of protocols and cells it covers, and its ``rank`` among
+    the ranked detectors of the kind (1 = highest mean AUC). The reference detectors (``reference``: ceiling,
+    floor) are shown but get no rank. A detector that is n/a on some protocols of a kind is averaged over
+    fewer of them, which ``protocols`` shows."""
+    if pooled.empty:
+        return pd.DataFrame(columns=RANKING_COLUMNS)
+    table = _pooled_intervals(pooled, ["kind", "detector"]).dropna(subset=["auc_pooled"])
+    counts = pooled.groupby(["kind", "detector"]).agg(protocols=("protocol_label", "nunique"),
+                                                      cells=("cell", "nunique"),
+                                                      reference=("reference", "first")).reset_index()
+    table = table.merge(counts, on=["kind", "detector"]).rename(columns={"auc_pooled": "auc"})
+    ranked = table["reference"].isna()
+    table["rank"] = table[ranked].groupby("kind")["auc"].rank(ascending=False, method="min")
+    table = table.assign(_reference=~ranked).sort_values(["kind", "_reference", "auc"], ascending=[True, True, False])
+    return table[RANKING_COLUMNS].reset_index(drop=True).astype({"rank": "Int64"})
+
+
+def _pooled_intervals(pooled: pd.DataFrame, by: list[str]) -> pd.DataFrame:
+    """Per group of ``by``: the mean AUC over the group's cells on their test rollouts (``auc_pooled``), its
+    bootstrap interval (``auc_low``, ``auc_high``) and the rollouts behind it."""
+    from harness.eval import pooled_auc
+
+    columns = [*by, "auc_pooled", "auc_low", "auc_high", "rollouts"]
+    if pooled.empty:
+        return pd.DataFrame(columns=columns)
+    out = []
+    for keys, group in pooled.groupby(by):
+        interval = pooled_auc([(cell["pooled"].to_numpy(), cell["label"].to_numpy())
+                               for _, cell in group.groupby("cell", sort=True)])
+        out.append({**dict(zip(by, keys)), "auc_pooled": interval.auc, "auc_low": interval.low,
+                    "auc_high": interval.high, "rollouts": interval.rollouts})
+    return pd.DataFrame(out, columns=columns)
 
 
 def headroom_table(cells: pd.DataFrame) -> pd.DataFrame:

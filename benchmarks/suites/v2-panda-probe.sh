@@ -27,7 +27,11 @@ collect() {  # collect TASK NAME: 300 natural episodes of 160 steps
     --inject none --max-steps 160 --full-length --workers 2 --out "$STORE"
 }
 
-stage_train() { train push & train pull & wait; }
+stage_train() {  # two lanes of one core each; a failed training fails the stage
+  train push & local push=$!
+  train pull & local pull=$!
+  wait $push; wait $pull
+}
 stage_collect() { collect push act; collect pull act-pull; }
 stage_run() { $FB run benchmarks/suites/v2-panda-probe.toml --out "$OUT/run" --workers 2; }
 stage_publish() {

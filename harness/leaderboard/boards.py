@@ -26,9 +26,9 @@ from typing import Any
 import pandas as pd
 
 import harness
-from harness.atomic import atomic_write, atomic_write_text
+from harness.atomic import atomic_write_text
 from harness.errors import FailbenchError
-from harness.report import POOLED_FILE, Report, slug
+from harness.report import POOLED_FILE, Report, slug, write_tables
 from harness.report.sections import ReportTable
 from harness.report.tables import ranking_table
 
@@ -154,13 +154,7 @@ def write_merged_report(folder: Path, report: Report, boards: Sequence[Published
     """The merged tables as CSV, the pooled scores, every board's figures (renamed where two share a name) and
     an ``index.json`` naming the boards merged."""
     folder.mkdir(parents=True)
-    for table_name, table in report.tables.items():
-        if table.empty:
-            report.files["empty"].append(table_name)
-            continue
-        atomic_write_text(folder / f"{table_name}.csv", table.to_csv(index=False))
-        report.files["csv"].append(f"{table_name}.csv")
-    atomic_write(folder / POOLED_FILE, lambda path: report.pooled.to_parquet(path, index=False))
+    write_tables(report, folder)
     counts: dict[str, int] = {}
     for board in boards:
         for figure in board.figures:

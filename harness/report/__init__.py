@@ -27,7 +27,7 @@ from harness.report.sections import Progress, ReportSection, ReportTable, RunTab
 from harness.results import RunManifest
 from harness.rundir import read_run
 
-__all__ = ["Report", "ReportSectionError", "RunDirectoryError", "build_tables", "write_report"]
+__all__ = ["Report", "ReportSectionError", "RunDirectoryError", "build_tables", "write_report", "write_tables"]
 
 
 #: The report's file of every test rollout's max-pooled score (:attr:`Report.pooled`).
@@ -141,14 +141,7 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
     out = Path(out) if out is not None else run_dir / "report"
     out.mkdir(parents=True, exist_ok=True)
     report, run, applied = _build(run_dir, read_stores=store_figures, seed=seed, progress=progress)
-    for name, table in report.tables.items():
-        if table.empty:  # e.g. the sensitivity tables of a matrix that sweeps no window
-            report.files["empty"].append(name)
-            continue
-        path = out / f"{name}.csv"
-        _write_csv(table, path)
-        report.files["csv"].append(path.name)
-    atomic_write(out / POOLED_FILE, lambda path: report.pooled.to_parquet(path, index=False))
+    write_tables(report, out)
     curves = report.tables["ba_curves"]
     for protocol in progress(sorted(curves["protocol_label"].unique()), "BA curves"):
         report.files["png"].append(figures.plot_ba_curves(curves, protocol, out / f"ba_{slug(protocol)}.png").name)
@@ -162,6 +155,20 @@ def write_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | 
     atomic_write_text(out / "index.json", json.dumps({"run": str(run_dir), "hash": report.manifest.hash,
                                                 "files": report.files}, indent=1))
     return report
+
+
+def write_tables(report: Report, out: Path) -> None:
+    """Every table of ``report`` with rows as ``out/NAME.csv`` (an empty one is listed under ``files["empty"]``
+    instead) and the pooled scores as ``out/pooled_scores.parquet``; shared by a run's report and a merged
+    board's."""
+    for name, table in report.tables.items():
+        if table.empty:  # e.g. the sensitivity tables of a matrix that sweeps no window
+            report.files["empty"].append(name)
+            continue
+        path = out / f"{name}.csv"
+        _write_csv(table, path)
+        report.files["csv"].append(path.name)
+    atomic_write(out / POOLED_FILE, lambda path: report.pooled.to_parquet(path, index=False))
 
 
 def _store_paths(manifest: RunManifest) -> dict[str, Path]:

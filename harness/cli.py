@@ -466,7 +466,7 @@ def dashboard_command(
 @_command(app)
 def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs.")] = Path("runs/demo")) -> None:
     """The quickstart: train a tiny ACT, collect rollouts, run a mini matrix, publish a leaderboard page."""
-    from harness.demo import run_demo
+    from harness.demo import MINIATURE, run_demo
 
     with _bar(description_width=24) as bar:
         stages: dict[str, Any] = {}
@@ -477,12 +477,14 @@ def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs."
             bar.update(stages[stage], completed=done, total=total)
 
         result = run_demo(out, progress=report)
-    table = Table(title="AUC (quickstart: seed 0)", title_justify="left")
-    for column in ("detector", *result.auc.columns):
+    table = Table(title="Ranking per protocol kind (quickstart, seed 0): AUC [95% interval]", title_justify="left")
+    shown = result.ranking[["kind", "rank", "detector", "AUC [95%]", "test rollouts"]]  # one seed, one cell each
+    for column in shown.columns:
         table.add_column(str(column))
-    for detector, row in result.auc.iterrows():
-        table.add_row(escape(str(detector)), *map(str, row.tolist()))
+    for row in shown.astype("string").fillna("").itertuples(index=False):
+        table.add_row(*map(escape, row))
     console.print(table)
+    console.print(f"[bold]This is {MINIATURE}.[/bold]")
     collected = "\n".join(f"  {name}: {summary}" for name, summary in result.collected.items())
     verdict = "[green]identical[/green]" if result.round_trip_ok else "[red]DIFFERENT[/red]"
     cells = ", ".join(f"{n} {status}" for status, n in sorted(result.cells.items()))

@@ -1,14 +1,16 @@
 """Replay a stored rollout through a calibrated monitor, step by step: what a control loop would have seen.
 
-    .venv/bin/python scripts/replay_monitor.py [--store runs/demo/store] [--detector var] [--policy act]
+    .venv/bin/python scripts/replay_monitor.py [--store runs/demo/store] [--detector var]
+                                               [--policy 'scripted(noise=1.0)']
                                                [--alpha 0.2] [--param KEY=VALUE ...]
 
-Defaults are the quickstart's store (``make demo``) and its ACT rollouts. The detector (any registered id,
-third-party plugins included) is fitted on 60% of the policy's rollouts, calibrated by ``harness.monitor`` on
-the next 20% at level α, and the first failed rollout of the last 20% is streamed through the monitor one
-step at a time. Each line shows the step's ``score``, the calibrated ``threshold`` it is held to, ``alarm``
-(score above threshold now) and ``alarmed`` (any alarm so far); the script ends by checking that the streamed
-scores equal the detector's offline ``score`` of the whole rollout.
+Defaults are the quickstart's store (``make demo``) and its noise-1.0 expert rollouts (its ACT's have almost
+no successes to calibrate on). The detector (any registered id, third-party plugins included) is fitted on
+60% of the policy's rollouts, calibrated by ``harness.monitor`` on the next 20% at level α, and the first
+failed rollout of the last 20% is streamed through the monitor one step at a time. Each line shows the step's
+``score``, the calibrated ``threshold`` it is held to, ``alarm`` (score above threshold now) and ``alarmed``
+(any alarm so far); the script ends by checking that the streamed scores equal the detector's offline
+``score`` of the whole rollout.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--store", default="runs/demo/store")
     parser.add_argument("--detector", default="var")
-    parser.add_argument("--policy", default="act")
+    parser.add_argument("--policy", default="scripted(noise=1.0)")
     parser.add_argument("--alpha", type=float, default=0.2)
     parser.add_argument("--param", type=parse_param, action="append", default=[], help="detector KEY=VALUE")
     args = parser.parse_args()

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 from typer.testing import CliRunner
 
 import harness
@@ -119,14 +120,20 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path):
     first = _script("demo", "--out", str(out), timeout=1200)
     assert first.returncode == 0, first.stdout + first.stderr
     assert "round trip store -> LeRobot -> store: identical" in first.stdout
-    for written in ("80 written now", "60 written now", "30 written now"):
+    for written in ("200 written now", "60 written now", "20 written now"):
         assert written in first.stdout
     cells = first.stdout.split("matrix cells:")[1].splitlines()[0]
     assert "0 already finished" in cells and "error" not in cells and "leaderboard: file://" in first.stdout
     for page in ("leaderboard/index.html", "leaderboard/README.md", "leaderboard/dashboards/gallery.png",
-                 "leaderboard/report/ba_in-domain-scripted.png", "checkpoints/act-pick/config.json"):
+                 "leaderboard/report/ba_in-domain-scripted.png", "checkpoints/act-sweep-into/config.json"):
         assert (out / page).stat().st_size > 0, page
-    assert "tri-info" in (out / "leaderboard" / "README.md").read_text()
+    readme = (out / "leaderboard" / "README.md").read_text()
+    assert "tri-info" in readme and "miniature" in readme and "This is a miniature" in first.stdout
+    # The quickstart's promise: a source with a high ceiling, on which the ranking's intervals separate.
+    ranking = pd.read_csv(out / "leaderboard" / "report" / "ranking.csv").query("kind == 'in-domain'")
+    assert ranking.set_index("detector").loc["oracle", "auc"] >= 0.8
+    ranked = ranking.dropna(subset=["rank"]).sort_values("rank")
+    assert ranked["auc_low"].iloc[0] > ranked["auc_high"].iloc[-1], ranked
     second = _script("demo", "--out", str(out), timeout=1200)
     assert second.returncode == 0, second.stdout + second.stderr
     assert second.stdout.count(" 0 written now") == 3 and "18 already finished" in second.stdout

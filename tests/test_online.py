@@ -61,7 +61,7 @@ def test_the_monitor_refuses_what_it_cannot_calibrate(parts):
 
 def test_the_replay_example_streams_a_stored_rollout(tmp_path):
     store = RolloutStore(tmp_path / "store", create=True)
-    store.extend(make_synthetic_rollouts(60, seed=0, policy="act", length=(30, 40)))
+    store.extend(make_synthetic_rollouts(60, seed=0, policy="scripted(noise=1.0)", length=(30, 40)))
     done = subprocess.run([sys.executable, str(SCRIPT), "--store", str(tmp_path / "store"), "--param",
                            "hidden_size=8", "--param", "epochs=2"], capture_output=True, text=True, timeout=300,
                           env={**os.environ, "OMP_NUM_THREADS": "1"})

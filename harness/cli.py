@@ -415,7 +415,7 @@ def publish_command(
                                                        "leaderboard folders to merge into one.")],
     out: Annotated[Path, typer.Option(help="Leaderboard folder, e.g. leaderboards/NAME.")],
     name: Annotated[Optional[str], typer.Option(help="Title of the leaderboard (default: the folder name).")] = None,
-    notes: Annotated[Optional[Path], typer.Option(help="Markdown placed under the title: how the data was made, "
+    notes: Annotated[Optional[Path], typer.Option(help="Markdown placed last, under Notes: how the data was made, "
                                                        "the commands, a discussion.", exists=True,
                                                   dir_okay=False)] = None,
 ) -> None:

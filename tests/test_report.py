@@ -201,7 +201,7 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     assert (auc["auc_low"] <= auc["auc_mean"] + 1e-12).all() and (auc["auc_mean"] <= auc["auc_high"] + 1e-12).all()
     assert "α = 0.2" in markdown and "native rule" in markdown and "Cells not scored" in markdown
     assert "## Paired test: each detector against the best other detector (AUC)" in markdown
-    assert markdown.index("How this was made") < markdown.index("## AUC")
+    assert markdown.index("## Figures") < markdown.index("## Notes") < markdown.index("How this was made")  # last
     for study in ("## Tri-Info metric sets", "## One metric: GRU against logistic regression",
                   "## Sensitivity to the window W"):
         assert study in markdown

@@ -2,8 +2,8 @@
 
 The published folder is self-contained and citable::
 
-    NAME/README.md         the leaderboard in Markdown (the notes, AUC, BA per α, native rules, n/a cells,
-                           modes, latency, the Tri-Info ablations and sweeps)
+    NAME/README.md         the leaderboard in Markdown (the ranking, AUC, BA per α, native rules, n/a cells,
+                           modes, latency, the Tri-Info ablations and sweeps, the notes last)
     NAME/leaderboard.csv   the AUC table (mean, std, seeds per detector and protocol)
     NAME/leaderboard.json  every table as records (and its columns), the plugin sections' tables, with the
                            version, config hash, date and store hashes
@@ -61,7 +61,7 @@ def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, nam
     """Write the leaderboard of ``run_dir`` into ``out``, replacing what an earlier publish wrote there.
 
     ``notes`` is a Markdown file (how the data was made, the commands, a discussion of the results) placed
-    under the title of ``README.md`` and of ``index.html``; it is kept with the published tables because an
+    last, under "Notes", in ``README.md`` and ``index.html`` (the ranked table comes first); it is kept with the published tables because an
     earlier publish's README.md is overwritten.
     """
     out = Path(out)

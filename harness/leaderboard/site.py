@@ -82,9 +82,6 @@ def _page(views: Views, title: str, sections: list[Section], figures: list[str],
         parts.append("<p class='meta'>plugins: " + ", ".join(f"<code>{_e(name)}</code> {_e(version)}"
                                                           for name, version in h["plugins"].items()) + "</p>")
     if navigation:
-        if h.get("notes"):
-            parts.append(f"<section class='notes'>{MarkdownIt('commonmark').enable('table').render(h['notes'])}"
-                         f"</section>")
         parts.append(_links("Detectors", "detectors", views.detectors))
         parts.append(_links("Protocols", "protocols", views.protocols))
     for section in sections:
@@ -96,6 +93,9 @@ def _page(views: Views, title: str, sections: list[Section], figures: list[str],
         parts.append("<h2>Figures</h2>")
         parts += [f"<figure><img src='{up}report/{_e(name)}' alt='{_e(name)}'><figcaption>{_e(name)}</figcaption>"
                   f"</figure>" for name in figures]
+    if navigation and h.get("notes"):  # the long notes last, as in README.md
+        parts.append(f"<h2>Notes</h2><section class='notes'>"
+                     f"{MarkdownIt('commonmark').enable('table').render(h['notes'])}</section>")
     parts.append(SORT_SCRIPT)
     parts.append("</body></html>")
     return "\n".join(parts)

@@ -270,13 +270,13 @@ class Views:
                  ""]
         if h.get("plugins"):
             lines += ["Plugins: " + ", ".join(f"`{name}` {version}" for name, version in h["plugins"].items()), ""]
-        if h.get("notes"):
-            lines += [h["notes"].strip(), ""]
         for section in self.sections():
             lines += [f"## {section.title}", "", section.markdown(), ""]
             if section.note:
                 lines += [section.note, ""]
         lines += ["## Figures", ""] + [f"![{name}](report/{name})" for name in self.figures()] + [""]
+        if h.get("notes"):  # the long notes last: a reader meets the ranked table first
+            lines += ["## Notes", "", h["notes"].strip(), ""]
         return "\n".join(lines)
 
 

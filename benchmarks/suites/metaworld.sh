@@ -66,12 +66,4 @@ stage_publish() {
     --notes benchmarks/suites/metaworld.md
 }
 
-mkdir -p "$OUT"
-case "${1:-all}" in
-  train) stage_train ;;
-  collect) stage_collect ;;
-  run) stage_run ;;
-  publish) stage_publish ;;
-  all) stage_train; stage_collect; stage_run; stage_publish ;;
-  *) echo "usage: $0 [train|collect|run|publish|all]" >&2; exit 2 ;;
-esac
+SUITE_STAGE=${1:-all} source benchmarks/suites/stages.sh

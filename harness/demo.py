@@ -1,10 +1,10 @@
 """The quickstart behind `failbench demo` (the README's main command): the whole benchmark, in miniature.
 
-On Meta-World's ``sweep-into`` task (150 steps), a source whose privileged-state ceiling is high, it
+On Meta-World's ``sweep-into`` task (120 steps), a source whose privileged-state ceiling is high, it
 
 1. trains a tiny LeRobot ACT from scripted demonstrations (``train-policy``),
 2. collects rollouts of the scripted expert at two action-noise levels (natural failures only: about half
-   of them fail at noise 1.0, most at 1.3) and of the ACT (``collect``),
+   of them fail at noise 1.0, two thirds at 1.3) and of the ACT (``collect``),
 3. checks the LeRobot round trip of the ACT rollouts (store → LeRobotDataset v3.0 → store),
 4. runs a mini protocol matrix, ``tri-info`` and six baselines with the ``oracle`` ceiling and the
    ``chance`` floor, under an in-domain protocol and a cross-model one (trained on the noise-1.0 expert,
@@ -15,10 +15,10 @@ On Meta-World's ``sweep-into`` task (150 steps), a source whose privileged-state
 The source is chosen so that there is something to find: on its in-domain protocol the oracle reaches
 AUC ≈ 1 and the detectors' intervals separate (the noisy expert's embedding is the raw state, so the
 state-reading baselines come close to the ceiling while the action monitors stay near chance). It is still
-a miniature: one seed, 40 in-domain test rollouts, one task; it shows the workflow, it is not a result.
+a miniature: one seed, about 40 in-domain test rollouts, one task; it shows the workflow, it is not a result.
 
 Every stage resumes: a second run finds the checkpoint, the stored episodes and the finished cells and redoes
-nothing but the report. The sizes are chosen to finish in about three minutes on two cores; the matrix
+nothing but the report. The sizes are chosen to finish within three minutes on two cores (155 s measured); the matrix
 written to ``OUT/matrix.toml`` is a starting point for real runs.
 """
 
@@ -41,7 +41,7 @@ DEMOS, TRAIN_STEPS = 20, 200
 #: length, so none is cut before the windowed detectors' first full window (t = W − 1) and length leaks no label.
 FULL_LENGTH = {"terminate_on_success": False}
 #: (policy key, natural episodes): the expert succeeds about half the time at action noise 1.0 and about a
-#: quarter at 1.3; the tiny ACT succeeds in a few episodes at this budget (it is collected to show a learned
+#: third at 1.3; the tiny ACT succeeds in a few episodes at this budget (it is collected to show a learned
 #: policy's embeddings and the LeRobot round trip).
 COLLECTIONS = (("scripted-1.0", 200), ("scripted-1.3", 60), ("act", 20))
 #: What the closing lines say, so that nobody cites the quickstart as a result.

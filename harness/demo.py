@@ -18,8 +18,8 @@ state-reading baselines come close to the ceiling while the action monitors stay
 a miniature: one seed, about 40 in-domain test rollouts, one task; it shows the workflow, it is not a result.
 
 Every stage resumes: a second run finds the checkpoint, the stored episodes and the finished cells and redoes
-nothing but the report. The sizes are chosen to finish within three minutes on two cores (155 s measured); the matrix
-written to ``OUT/matrix.toml`` is a starting point for real runs.
+nothing but the report. The sizes are chosen to finish within three minutes on two cores (155 s measured);
+the matrix written to ``OUT/matrix.toml`` is a starting point for real runs.
 """
 
 from __future__ import annotations
@@ -40,10 +40,14 @@ DEMOS, TRAIN_STEPS = 20, 200
 #: Episodes run to the step limit, success at any step (``--full-length``): every rollout has the same
 #: length, so none is cut before the windowed detectors' first full window (t = W − 1) and length leaks no label.
 FULL_LENGTH = {"terminate_on_success": False}
-#: (policy key, natural episodes): the expert succeeds about half the time at action noise 1.0 and about a
-#: third at 1.3; the tiny ACT succeeds in a few episodes at this budget (it is collected to show a learned
-#: policy's embeddings and the LeRobot round trip).
-COLLECTIONS = (("scripted-1.0", 200), ("scripted-1.3", 60), ("act", 20))
+#: The expert's action noise on the source side and on the cross-model target: it succeeds about half the
+#: time at 1.0 and about a third at 1.3.
+NOISE, NOISIER = 1.0, 1.3
+#: (policy key, natural episodes); the tiny ACT succeeds in a few episodes at this budget (it is collected to
+#: show a learned policy's embeddings and the LeRobot round trip).
+COLLECTIONS = (("scripted", 200), ("noisier", 60), ("act", 20))
+#: The cross-model protocol's name (the gallery draws its rollouts).
+CROSS_MODEL = f"scripted {NOISE} -> {NOISIER}"
 #: What the closing lines say, so that nobody cites the quickstart as a result.
 MINIATURE = ("a miniature: one seed and about 40 in-domain test rollouts on one Meta-World task, to show the "
              "workflow; the benchmark's results are the suites under leaderboards/")
@@ -63,7 +67,7 @@ store = "main"
 source = {{ policy = "{scripted}" }}
 
 [[protocols]]
-name = "scripted 1.0 -> 1.3"
+name = "{cross_model}"
 kind = "cross-model"
 store = "main"
 source = {{ policy = "{scripted}" }}
@@ -143,20 +147,20 @@ def run_demo(out: str | Path, *, seed: int = 0, progress: StageProgress = _quiet
         train_policy("lerobot-act", ENV, checkpoint, demos=DEMOS, steps=TRAIN_STEPS, seed=seed, overrides=TINY_ACT,
                      progress=lambda stage, done, total, loss: progress(f"ACT: {stage}", done, total))
     store = RolloutStore(out / "store", create=True)
-    policies = {"scripted-1.0": PolicyRef("scripted", options=(("noise", 1.0),)),
-                "scripted-1.3": PolicyRef("scripted", options=(("noise", 1.3),)),
+    policies = {"scripted": PolicyRef("scripted", options=(("noise", NOISE),)),
+                "noisier": PolicyRef("scripted", options=(("noise", NOISIER),)),
                 "act": PolicyRef("lerobot-act", str(checkpoint.resolve()))}
     collected = {}
     with EpisodePool(workers=2) as pool:  # one pool: its workers keep the environment between sources
         for key, episodes in COLLECTIONS:
             policy = policies[key]
-            collected[policy.name] = collect(ENV, policy, store, episodes=episodes, inject=("none",), seed=seed,
+            collected[policy.name] = collect(ENV, policy, store, episodes=episodes, seed=seed,
                                              env_options=FULL_LENGTH, max_steps=STEPS, pool=pool,
                                              progress=lambda p, key=key: progress(f"collect {key}", p.done, p.total))
     round_trip_ok = _lerobot_round_trip(store, policies["act"].name, out / "lerobot")
     matrix_path = out / "matrix.toml"
-    matrix_path.write_text(MATRIX.format(scripted=policies["scripted-1.0"].name,
-                                         noisier=policies["scripted-1.3"].name))
+    matrix_path.write_text(MATRIX.format(scripted=policies["scripted"].name, noisier=policies["noisier"].name,
+                                         cross_model=CROSS_MODEL))
     run_dir = out / "run"
     summary = run_matrix(load_matrix(matrix_path), run_dir, workers=2,
                          progress=lambda done, total, result: progress("matrix cells", done, total))
@@ -165,7 +169,7 @@ def run_demo(out: str | Path, *, seed: int = 0, progress: StageProgress = _quiet
     notes.write_text(f"**This board is {MINIATURE}.**\n")
     published = publish(run_dir, out / "leaderboard", name="quickstart", notes=notes)
     gallery, _ = write_gallery(run_dir, out / "leaderboard" / "dashboards", count=6, detector="tri-info",
-                               protocol="scripted 1.0 -> 1.3", seed=seed)
+                               protocol=CROSS_MODEL, seed=seed)
     counts = {**summary.counts, "already finished": summary.skipped}
     return DemoResult(out, checkpoint, store.path, collected, round_trip_ok, run_dir, counts,
                       published.views.ranking(), out / "leaderboard" / "index.html", gallery)

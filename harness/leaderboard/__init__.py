@@ -61,8 +61,8 @@ def publish(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, nam
     """Write the leaderboard of ``run_dir`` into ``out``, replacing what an earlier publish wrote there.
 
     ``notes`` is a Markdown file (how the data was made, the commands, a discussion of the results) placed
-    last, under "Notes", in ``README.md`` and ``index.html`` (the ranked table comes first); it is kept with the published tables because an
-    earlier publish's README.md is overwritten.
+    last, under "Notes", in ``README.md`` and ``index.html`` (the ranked table comes first); it is kept with
+    the published tables because an earlier publish's README.md is overwritten.
     """
     out = Path(out)
     notes_text = Path(notes).read_text() if notes is not None else ""

@@ -234,6 +234,28 @@ def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     assert row["gap_high"] < 0 and row["verdict"] == "below" and bool(row["below_floor"])
 
 
+def test_paired_gaps_compare_named_labels_per_protocol_where_both_ran():
+    """An ablation's pairs (a GRU against a LogReg on one metric, say): one row per protocol where both labels
+    ran, the gap's interval over the same rollouts, and no row where the other label is missing."""
+    import pandas as pd
+
+    from harness.report.tables import paired_gaps_table
+
+    rng = np.random.default_rng(7)
+    labels = np.repeat([0, 1], 30)
+    runs = {("gru", "p"): 2.5, ("logreg", "p"): 0.0, ("gru", "q"): 0.0, ("logreg", "q"): 0.0, ("gru", "r"): 2.5}
+    cells = [{"rule": "fcp", "cell": f"{d}/{p}", "protocol_label": p, "detector": d, "seed": 0, "auc": 0.5}
+             for d, p in runs]
+    rollouts = [{"cell": f"{d}/{p}", "episode_id": f"e{i}", "label": int(y), "scored_length": 6,
+                 "scores": np.r_[strength * y + rng.normal(size=6)]}
+                for (d, p), strength in runs.items() for i, y in enumerate(labels)]
+    table = paired_gaps_table(pd.DataFrame(cells), pd.DataFrame(rollouts), [("gru", "logreg")]).set_index(
+        "protocol_label")
+    assert sorted(table.index) == ["p", "q"] and set(table["other"]) == {"logreg"}
+    assert table.loc["p", "verdict"] == "above" and table.loc["p", "gap_low"] > 0
+    assert table.loc["q", "verdict"] == "indistinguishable" and table.loc["q", "rollouts"] == 60
+
+
 def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the_references_unranked():
     """Two kinds, two protocols of one kind, two seeds: a strong, a weak and a reference detector. Each row's AUC is
     the mean of its cells' AUCs on their test rollouts, with an interval around it; the reference has no rank."""

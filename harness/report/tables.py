@@ -251,6 +251,28 @@ def best_other_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFram
     return pd.DataFrame(out, columns=columns)
 
 
+def paired_gaps_table(cells: pd.DataFrame, rollouts: pd.DataFrame,
+                      pairs: Sequence[tuple[str, str]]) -> pd.DataFrame:
+    """The paired AUC gap of detector label ``mine`` against ``theirs`` for each pair, on every protocol where
+    both ran: an ablation's comparison (one metric through a GRU against a LogReg, one window against
+    another) read with the same paired, stratified bootstrap 95% interval and verdict as
+    :func:`best_other_table`, over the test rollouts both scored, matched by seed."""
+    columns = ["protocol_label", "detector", "other", "auc", "other_auc", "gap", "gap_low", "gap_high", "n",
+               "rollouts", "verdict"]
+    per_cell = one_row_per_cell(cells).dropna(subset=["auc"])
+    if per_cell.empty or rollouts.empty:
+        return pd.DataFrame(columns=columns)
+    by_cell = _pooled_by_cell(rollouts)
+    out = []
+    for mine, theirs in pairs:
+        for protocol, entries in per_cell.groupby("protocol_label"):
+            compared = _paired_comparison(by_cell, entries[entries["detector"] == mine],
+                                          entries[entries["detector"] == theirs])
+            if compared is not None:
+                out.append({"protocol_label": protocol, "detector": mine, "other": theirs, **compared})
+    return pd.DataFrame(out, columns=columns)
+
+
 def _pooled_by_cell(rollouts: pd.DataFrame) -> dict[str, pd.DataFrame]:
     """Each cell's test rollouts (indexed by episode id) with their max-pooled score in ``pooled``."""
     from harness.eval import max_pooled

@@ -11,6 +11,7 @@ import json
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -357,6 +358,31 @@ def test_cli_report_publish_and_dashboard(run, tmp_path):
     assert (tmp_path / "d" / "gallery.png").exists()
     result = runner.invoke(app, ["report", str(tmp_path)])
     assert result.exit_code == 2 and "no matrix.json" in result.output
+
+
+def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run, capsys):
+    """benchmarks/suites/findings.py reads the comparisons' pairs from the cells' parameters (the h_a GRU with
+    the h_a LogReg; the triplet at W = 20 against the most common W, 10) and prints each with its interval."""
+    import importlib.util
+
+    from harness.rundir import read_results
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "suites" / "findings.py"
+    spec = importlib.util.spec_from_file_location("findings", path)
+    findings = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(findings)
+    results = read_results(run)
+    pairs = findings.comparison_pairs(findings.signal_cells(results))
+    assert pairs == {"GRU against LogReg": [("gru[h_a]", "logreg[h_a]")], "triplet against all eight": [],
+                     "W against the default W": [("tri-info[window=20]", "tri-info[window=10]")]}
+    findings.main(str(run))
+    printed = capsys.readouterr().out
+    paired = printed.split("### Paired: GRU against LogReg, max-pooled")[1].split("###")[0]
+    gru_ran, logreg_ran = ({r.protocol_label for r in results if r.ok and r.detector == label}
+                           for label in pairs["GRU against LogReg"][0])
+    assert gru_ran & logreg_ran and paired.count("logreg[h_a]") == len(gru_ran & logreg_ran)
+    assert re.search(r"indistinguishable|above|below", paired)
+    assert "### Paired: triplet against all eight\n\n(not in this run)" in printed
 
 
 def test_a_run_without_tri_info_gets_none_of_its_tables_or_figures(run, tmp_path):

@@ -3,22 +3,30 @@
     .venv/bin/python benchmarks/suites/findings.py runs/v1/run
 
 Prints Markdown: single-metric GRU against LogReg, the triplet against all eight metrics, the W sweep, and
-every default detector's mean AUC per protocol kind and out of distribution (ranked).
-All numbers are AUC means over seeds and protocols, read from the run's cells with the report's own tables.
+every default detector's mean AUC per protocol kind and out of distribution (ranked), then Tri-Info against
+the best other detector on each out-of-distribution protocol. Means are AUC means over seeds and protocols,
+read from the run's cells with the report's own tables; each comparison is followed by its paired gaps per
+protocol (max-pooled AUC, paired stratified bootstrap 95% interval over the test rollouts both scored, and
+the verdict: ``above``, ``below`` or ``indistinguishable``), from
+:func:`harness.report.tables.paired_gaps_table`.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import sys
 
 import pandas as pd
 
 from harness.info.metrics import TRIPLET
 from harness.report import build_tables
-from harness.report.frame import cells_frame
+from harness.report.frame import cells_frame, rollouts_frame
+from harness.report.tables import one_row_per_cell, paired_gaps_table
 from harness.results import CellResult
 from harness.rundir import read_results
-from harness.report.tables import one_row_per_cell
+from plugins.detectors.report import GRU_IDS, LOGREG_ID, metric_group
+
+GAP_COLUMNS = ["protocol_label", "detector", "other", "auc", "other_auc", "gap", "gap_low", "gap_high", "verdict"]
 
 
 def _markdown(frame: pd.DataFrame, digits: int = 3) -> str:
@@ -61,14 +69,61 @@ def detectors_by_protocol_kind(results: list[CellResult]) -> pd.DataFrame:
     return wide.sort_values("OOD", ascending=False)
 
 
+def signal_cells(results: list[CellResult]) -> pd.DataFrame:
+    """One row per ok cell of the information-metric detectors, with its window, k and metric set (comma-joined)
+    read from its parameters, and ``model``: ``GRU`` (the per-signal GRU pipeline) or ``LogReg``."""
+    cells = one_row_per_cell(cells_frame(results))
+    model = cells["detector_id"].map(lambda d: "GRU" if any(fnmatch.fnmatchcase(d, p) for p in GRU_IDS)
+                                     else "LogReg" if d == LOGREG_ID else None)
+    cells = cells.assign(model=model).dropna(subset=["model"])
+    params = cells["params"]
+    return cells.assign(window=params.map(lambda p: p.get("window")), k=params.map(lambda p: p.get("k")),
+                        metrics=params.map(lambda p: ",".join(p["metrics"]) if p.get("metrics") else None))
+
+
+def comparison_pairs(cells: pd.DataFrame) -> dict[str, list[tuple[str, str]]]:
+    """The (detector label, other label) pairs behind each ablation comparison, from the cells' parameters:
+    each metric's GRU against its LogReg, the triplet against all eight at the same W and k, and the triplet
+    at each W against the triplet at the run's most common W (the default)."""
+    labels = cells.drop_duplicates("detector")
+    gru, logreg = labels[labels["model"] == "GRU"], labels[labels["model"] == "LogReg"]
+    single = gru[gru["metrics"].map(lambda m: bool(m) and "," not in m)]
+    versus = [(one.detector, memoryless.detector) for one in single.itertuples()
+              for memoryless in logreg.itertuples() if memoryless.metrics == one.metrics]
+    groups = gru.assign(group=gru["metrics"].map(lambda m: metric_group(m) if m else None))
+    triplets, eights = groups[groups["group"] == "triplet"], groups[groups["group"] == "all eight"]
+    sets = [(triplet.detector, eight.detector) for triplet in triplets.itertuples() for eight in eights.itertuples()
+            if (triplet.window, triplet.k) == (eight.window, eight.k)]
+    default_window = gru["window"].mode()
+    at_default = triplets[triplets["window"] == default_window.iloc[0]] if len(default_window) else triplets[:0]
+    windows = [(swept.detector, default.detector) for swept in triplets.itertuples()
+               for default in at_default.itertuples() if swept.window != default.window and swept.k == default.k]
+    return {"GRU against LogReg": versus, "triplet against all eight": sets, "W against the default W": windows}
+
+
+def transfer_gaps(tables: dict[str, pd.DataFrame], results: list[CellResult]) -> pd.DataFrame:
+    """Tri-Info against the best other ranked detector on every out-of-distribution protocol (the report's
+    ``best_other`` table)."""
+    ood = {result.protocol_label for result in results if result.ood}
+    best = tables["best_other"].rename(columns={"best_other": "other"})
+    return best[(best["detector"] == "tri-info") & best["protocol_label"].isin(ood)][GAP_COLUMNS]
+
+
 def main(run_dir: str) -> None:
     tables = build_tables(run_dir).tables
     results = read_results(run_dir)
+    every_cell, rollouts = cells_frame(results), rollouts_frame(run_dir, results)
+    gaps = {name: paired_gaps_table(every_cell, rollouts, pairs)[GAP_COLUMNS]
+            for name, pairs in comparison_pairs(signal_cells(results)).items()}
     sections = [
         ("Single metric: GRU against LogReg (AUC)", gru_against_logreg(tables)),
+        ("Paired: GRU against LogReg, max-pooled", gaps["GRU against LogReg"]),
         ("Triplet against all eight (AUC)", triplet_against_all_eight(tables)),
+        ("Paired: triplet against all eight", gaps["triplet against all eight"]),
         ("W sweep of the triplet (AUC)", window_sweep(tables)),
+        ("Paired: each W against the default W", gaps["W against the default W"]),
         ("Default detectors by protocol kind (AUC)", detectors_by_protocol_kind(results)),
+        ("Paired: tri-info against the best other detector, out of distribution", transfer_gaps(tables, results)),
     ]
     for title, frame in sections:
         print(f"### {title}\n\n{_markdown(frame) if not frame.empty else '(not in this run)'}\n")

@@ -96,7 +96,7 @@ def comparison_pairs(cells: pd.DataFrame) -> dict[str, list[tuple[str, str]]]:
             if (triplet.window, triplet.k) == (eight.window, eight.k)]
     default_window = gru["window"].mode()
     at_default = triplets[triplets["window"] == default_window.iloc[0]] if len(default_window) else triplets[:0]
-    windows = [(swept.detector, default.detector) for swept in triplets.itertuples()
+    windows = [(swept.detector, default.detector) for swept in triplets.sort_values("window").itertuples()
                for default in at_default.itertuples() if swept.window != default.window and swept.k == default.k]
     return {"GRU against LogReg": versus, "triplet against all eight": sets, "W against the default W": windows}
 

@@ -372,7 +372,7 @@ def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run,
     findings = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(findings)
     results = read_results(run)
-    pairs = findings.comparison_pairs(findings.signal_cells(results))
+    pairs = findings.comparison_pairs(findings.signal_cells(findings.cells_frame(results)))
     assert pairs == {"GRU against LogReg": [("gru[h_a]", "logreg[h_a]")], "triplet against all eight": [],
                      "W against the default W": [("tri-info[window=20]", "tri-info[window=10]")]}
     findings.main(str(run))

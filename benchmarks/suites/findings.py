@@ -69,10 +69,11 @@ def detectors_by_protocol_kind(results: list[CellResult]) -> pd.DataFrame:
     return wide.sort_values("OOD", ascending=False)
 
 
-def signal_cells(results: list[CellResult]) -> pd.DataFrame:
-    """One row per ok cell of the information-metric detectors, with its window, k and metric set (comma-joined)
-    read from its parameters, and ``model``: ``GRU`` (the per-signal GRU pipeline) or ``LogReg``."""
-    cells = one_row_per_cell(cells_frame(results))
+def signal_cells(cells: pd.DataFrame) -> pd.DataFrame:
+    """One row per ok cell of the information-metric detectors (of a :func:`cells_frame`), with its window, k
+    and metric set (comma-joined) read from its parameters, and ``model``: ``GRU`` (the per-signal GRU
+    pipeline) or ``LogReg``."""
+    cells = one_row_per_cell(cells)
     model = cells["detector_id"].map(lambda d: "GRU" if any(fnmatch.fnmatchcase(d, p) for p in GRU_IDS)
                                      else "LogReg" if d == LOGREG_ID else None)
     cells = cells.assign(model=model).dropna(subset=["model"])
@@ -114,7 +115,7 @@ def main(run_dir: str) -> None:
     results = read_results(run_dir)
     every_cell, rollouts = cells_frame(results), rollouts_frame(run_dir, results)
     gaps = {name: paired_gaps_table(every_cell, rollouts, pairs)[GAP_COLUMNS]
-            for name, pairs in comparison_pairs(signal_cells(results)).items()}
+            for name, pairs in comparison_pairs(signal_cells(every_cell)).items()}
     sections = [
         ("Single metric: GRU against LogReg (AUC)", gru_against_logreg(tables)),
         ("Paired: GRU against LogReg, max-pooled", gaps["GRU against LogReg"]),

@@ -1,4 +1,5 @@
-"""Kernels that the compiler can vectorise: a float32 matrix-vector product, and exp, sigmoid and tanh.
+"""Kernels that the compiler can vectorise: a float32 matrix-vector product, and exp, sigmoid and tanh in
+float64 (the online monitor) and float32 (GRU training, :mod:`harness.detect.gru_sequence`).
 
 Numba calls the C library's scalar ``exp`` and ``tanh`` (about 7 and 16 ns a
 value on this project's machine), which made the transcendentals of an
@@ -13,6 +14,12 @@ against NumPy's ``exp`` is a few units in the last place
 (``tests/test_simd.py``). Inputs are clamped to [−708, 709], where float64
 neither overflows nor leaves the normal range, which changes no sigmoid or
 tanh at float64 precision.
+
+The float32 ``*_single`` kernels run the same method at float32's precision
+(eight values per instruction): a degree-7 Taylor polynomial (truncation
+below 1e-8 relative), ln 2 split as in Cephes, inputs clamped to [−87, 88].
+Their relative error against float64 is a few float32 units in the last
+place.
 """
 
 from __future__ import annotations
@@ -26,6 +33,15 @@ _INV_LN2 = 1.44269504088896338700
 _SHIFTER = 6755399441055744.0  # 1.5 * 2**52: adding it rounds to an integer held in the low mantissa bits
 _LOW, _HIGH = -708.0, 709.0
 _JIT = {"nogil": True, "cache": True, "error_model": "numpy"}
+_SINGLE = np.float32
+_SINGLE_LN2_HI = _SINGLE(0.693359375)  # 9 significant bits: k * _SINGLE_LN2_HI is exact for |k| < 2**15
+_SINGLE_LN2_LO = _SINGLE(-2.12194440e-4)
+_SINGLE_INV_LN2 = _SINGLE(1.44269504088896338700)
+_SINGLE_SHIFTER = _SINGLE(12582912.0)  # 1.5 * 2**23
+_SINGLE_LOW, _SINGLE_HIGH = _SINGLE(-87.0), _SINGLE(88.0)
+_SINGLE_ONE, _SINGLE_TWO = _SINGLE(1.0), _SINGLE(2.0)
+_SINGLE_TAYLOR = tuple(_SINGLE(1.0 / factorial) for factorial in (5040.0, 720.0, 120.0, 24.0, 6.0, 2.0, 1.0, 1.0))
+_SINGLE_BIAS = np.int32(127)
 
 
 @numba.njit(**_JIT)
@@ -76,6 +92,42 @@ def tanh(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     exp(x, out, work, 2.0)
     for i in range(x.shape[0]):
         out[i] = 1.0 - 2.0 / (out[i] + 1.0)
+
+
+@numba.njit(**_JIT)
+def exp_single(x: np.ndarray, out: np.ndarray, work: np.ndarray, factor: float = 1.0) -> None:
+    """``out[i] = e^(factor · x[i])`` for float32 arrays (``work``: float32 scratch; three distinct arrays)."""
+    scale = _SINGLE(factor)
+    c7, c6, c5, c4, c3, c2, c1, c0 = _SINGLE_TAYLOR
+    for i in range(x.shape[0]):
+        value = min(max(scale * x[i], _SINGLE_LOW), _SINGLE_HIGH)
+        shifted = value * _SINGLE_INV_LN2 + _SINGLE_SHIFTER
+        k = shifted - _SINGLE_SHIFTER
+        r = (value - k * _SINGLE_LN2_HI) - k * _SINGLE_LN2_LO
+        out[i] = ((((((c7 * r + c6) * r + c5) * r + c4) * r + c3) * r + c2) * r + c1) * r + c0
+        work[i] = shifted
+    bits = work.view(np.int32)
+    for i in range(x.shape[0]):
+        bits[i] = (bits[i] + _SINGLE_BIAS) << 23  # the low bits of ``shifted`` hold k; this is 2**k
+    powers = work.view(np.float32)
+    for i in range(x.shape[0]):
+        out[i] *= powers[i]
+
+
+@numba.njit(**_JIT)
+def sigmoid_single(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
+    """``out = 1 / (1 + e^-x)`` for float32 arrays (three distinct arrays)."""
+    exp_single(x, out, work, -1.0)
+    for i in range(x.shape[0]):
+        out[i] = _SINGLE_ONE / (_SINGLE_ONE + out[i])
+
+
+@numba.njit(**_JIT)
+def tanh_single(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
+    """``out = 1 − 2 / (e^2x + 1)`` for float32 arrays, absolute error about 1e-7 (three distinct arrays)."""
+    exp_single(x, out, work, 2.0)
+    for i in range(x.shape[0]):
+        out[i] = _SINGLE_ONE - _SINGLE_TWO / (out[i] + _SINGLE_ONE)
 
 
 @numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract"})

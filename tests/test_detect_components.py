@@ -33,6 +33,29 @@ def test_gru_learns_reduces_loss_and_is_deterministic():
         np.testing.assert_array_equal(a, b)
 
 
+def test_independent_fits_in_threads_give_the_sequential_models_and_restore_torch_threads():
+    import torch
+
+    from harness.detect.gru import fit_independent
+
+    sequences, labels = _sequences(12)
+    inputs = [sequences, [s[::-1].copy() for s in sequences], [2 * s for s in sequences]]
+    previous = torch.get_num_threads()
+    models = {}
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            grus = fit_independent([SignalGRU(hidden_size=8, epochs=3) for _ in inputs], inputs, labels, [4, 5, 6])
+            models[threads] = [gru.model_.state_dict() for gru in grus]
+            assert torch.get_num_threads() == threads
+    finally:
+        torch.set_num_threads(previous)
+    for sequential, threaded in zip(models[1], models[2]):
+        assert all(torch.equal(sequential[name], threaded[name]) for name in sequential)
+    alone = SignalGRU(hidden_size=8, epochs=3).fit(inputs[1], labels, seed=5).model_.state_dict()
+    assert all(torch.equal(alone[name], models[2][1][name]) for name in alone)
+
+
 def test_gru_architecture_matches_the_paper():
     sequences, labels = _sequences(8)
     module = SignalGRU(hidden_size=32, epochs=1).fit(sequences, labels).model_
@@ -107,14 +130,15 @@ def test_a_part_without_a_scored_step_takes_no_update():
 
 
 def test_a_sequence_run_in_parts_with_its_carried_state_equals_the_whole_run():
+    """The training path (two parts through gru_sequence, the state carried) equals torch's GRU on the whole."""
     import torch
 
     sequences, labels = _long_sequences(4, 90)
     model = SignalGRU(hidden_size=8, epochs=1, batch_size=4).fit(sequences, labels).model_
     inputs = torch.as_tensor(np.stack(sequences)[:, :, None], dtype=torch.float32)
     with torch.no_grad():
-        first, state = model.carry(inputs[:, :40], None)
-        second, _ = model.carry(inputs[:, 40:], state)
+        first, state = model.carry(inputs[:, :40], torch.zeros(4, 8), None)
+        second, _ = model.carry(inputs[:, 40:], state, None)
         np.testing.assert_allclose(torch.cat([first, second], dim=1).numpy(), model(inputs).numpy(), atol=1e-6)
 
 

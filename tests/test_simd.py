@@ -50,3 +50,30 @@ def test_matvec_is_the_float32_product_for_any_row_count(rows):
     again = np.empty_like(out)
     simd.matvec(weights, vector, again)
     assert np.array_equal(out, again)
+
+
+def _single_inputs() -> np.ndarray:
+    rng = np.random.default_rng(1)
+    return np.concatenate([np.linspace(-100.0, 100.0, 40_001), rng.normal(scale=6.0, size=20_000),
+                           [0.0, -0.0, 1e-30, -1e-30, 87.0, -87.0, 88.0, -88.0]]).astype(np.float32)
+
+
+def test_single_precision_exp_is_within_two_float32_ulps_and_clamps_to_its_range():
+    x = _single_inputs()
+    out, work = np.empty_like(x), np.empty_like(x)
+    simd.exp_single(x, out, work)
+    expected = np.exp(np.clip(x.astype(np.float64), -87.0, 88.0))
+    assert np.max(np.abs(out - expected) / np.spacing(expected.astype(np.float32))) <= 2
+    assert np.isfinite(out).all() and out.min() > 0
+
+
+@pytest.mark.parametrize(("kernel", "reference"), [
+    (simd.sigmoid_single, lambda x: 0.5 * (1.0 + np.tanh(0.5 * x))),
+    (simd.tanh_single, np.tanh),
+])
+def test_single_precision_sigmoid_and_tanh_are_within_float32_rounding(kernel, reference):
+    x = _single_inputs()
+    out, work = np.empty_like(x), np.empty_like(x)
+    kernel(x, out, work)
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(out, reference(x.astype(np.float64)), rtol=0, atol=3e-7)

@@ -63,6 +63,7 @@ batch to about 1e-7.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from typing import Any, Self
 
@@ -70,10 +71,14 @@ import numba
 import numpy as np
 
 from harness import simd
+from harness.detect.gru_sequence import Workspace, gru_sequence
 from harness.errors import NotFittedError
+
+_GLOBAL_SEED = threading.Lock()
 
 
 def _module(input_dim: int, hidden_size: int, dropout: float) -> Any:
+    import torch
     from torch import nn
 
     class GRUClassifier(nn.Module):
@@ -84,13 +89,23 @@ def _module(input_dim: int, hidden_size: int, dropout: float) -> Any:
                                       nn.Linear(hidden_size // 2, 1))
 
         def forward(self, inputs):
-            return self.carry(inputs, None)[0]
+            """Logits at every step (inference: torch's GRU, any dtype, dropout as the mode says)."""
+            return self.head(self.gru(inputs)[0]).squeeze(-1)
 
-        def carry(self, inputs, state):
-            """Logits at every step of ``inputs`` from hidden ``state`` (None: the start of the sequences), and
-            the hidden state after them, so that a sequence can be run in consecutive parts."""
-            hidden, last = self.gru(inputs, state)
-            return self.head(hidden).squeeze(-1), last
+        def carry(self, inputs, state, generator, workspace=None):
+            """Training: logits at every step of ``inputs`` from hidden ``state`` (B, H), and the hidden state
+            after them, so that a sequence can run in consecutive parts. The GRU runs through
+            :func:`~harness.detect.gru_sequence.gru_sequence` (float32, same equations as ``nn.GRU``) and
+            dropout (in training mode) draws its mask from ``generator``, so that fits in several threads stay
+            deterministic; ``workspace`` (a :class:`~harness.detect.gru_sequence.Workspace`) reuses its buffers
+            from call to call."""
+            hidden, last = gru_sequence(inputs, state, self.gru.weight_ih_l0, self.gru.weight_hh_l0,
+                                        self.gru.bias_ih_l0, self.gru.bias_hh_l0, workspace)
+            activations = torch.relu(self.head[0](hidden))
+            if self.training and dropout > 0:
+                keep = 1.0 - dropout
+                activations = activations * torch.empty_like(activations).bernoulli_(keep, generator=generator) / keep
+            return self.head[3](activations).squeeze(-1), last
 
     return GRUClassifier()
 
@@ -193,16 +208,18 @@ class SignalGRU:
         if not scored:
             raise ValueError("no sequence has a scored (non-NaN) step; episodes may be shorter than the window")
         sequences, labels = [sequences[i] for i in scored], labels[scored]
-        torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
         train_rows, val_rows = self._split(labels, seed)
         self.input_dim_ = sequences[0].shape[1]
-        self.model_ = _module(self.input_dim_, self.hidden_size, self.dropout)
+        with _GLOBAL_SEED:  # torch initialises the weights from its global generator
+            torch.manual_seed(seed)
+            self.model_ = _module(self.input_dim_, self.hidden_size, self.dropout)
         optimizer = torch.optim.Adam(self.model_.parameters(), lr=self.learning_rate, weight_decay=self.weight_decay)
         target = torch.as_tensor(labels, dtype=torch.float32)
         self.history_: dict[str, list[float]] = {"loss": [], "val_loss": []}
         best = (np.inf, 0, None)
         budget = self.updates_for(len(train_rows))
+        workspace = Workspace()
         self.updates_ = 0
         while self.updates_ < budget:
             self.model_.train()
@@ -211,7 +228,8 @@ class SignalGRU:
             for start in range(0, len(order), self.batch_size):
                 rows = order[start:start + self.batch_size]
                 inputs, mask = padded_batch([sequences[i] for i in rows], torch.float32)
-                total += self._train_batch(optimizer, inputs, mask, target[rows], budget) * len(rows)
+                total += self._train_batch(optimizer, inputs, mask, target[rows], budget, generator,
+                                           workspace) * len(rows)
                 seen += len(rows)
                 if self.updates_ == budget:
                     break
@@ -235,18 +253,19 @@ class SignalGRU:
         self._inference = None
         return self
 
-    def _train_batch(self, optimizer: Any, inputs: Any, mask: Any, target: Any, budget: int) -> float:
+    def _train_batch(self, optimizer: Any, inputs: Any, mask: Any, target: Any, budget: int, generator: Any,
+                     workspace: Workspace) -> float:
         """Optimiser steps on one batch, one per ``truncation`` steps of it (the hidden state carried from part
         to part, its gradient cut), until ``budget`` updates are taken; returns the batch's mean loss over the
         parts it trained on. A part with no scored step takes no update."""
         length = inputs.shape[1]
         part = length if self.truncation is None else self.truncation
-        state, losses = None, []
+        state, losses = inputs.new_zeros(inputs.shape[0], self.hidden_size), []
         for begin in range(0, length, part):
             window = slice(begin, begin + part)
             if not bool(mask[:, window].any()):
                 continue
-            logits, state = self.model_.carry(inputs[:, window], state)
+            logits, state = self.model_.carry(inputs[:, window], state, generator, workspace)
             loss = _per_step_loss(logits, target, mask[:, window])
             optimizer.zero_grad()
             loss.backward()
@@ -325,6 +344,32 @@ class SignalGRU:
         gru.updates_, gru.passes_ = state.get("updates"), state.get("passes")  # None: saved before they existed
         gru._inference = None
         return gru
+
+
+def fit_independent(grus: Sequence[SignalGRU], sequences: Sequence[Sequence[np.ndarray]], labels: Sequence[int],
+                    seeds: Sequence[int]) -> list[SignalGRU]:
+    """Fit unrelated GRUs (one per signal), ``grus[i]`` on ``sequences[i]`` with ``seeds[i]``, and return them.
+
+    They run in as many threads as torch may use (``torch.get_num_threads()``: a protocol cell sets one, a
+    direct fit has one per core), each fit single-threaded inside, so every model is the one a sequential
+    fit gives, whatever the machine's core count. Torch's thread count is one while they run and restored
+    after.
+    """
+    import torch
+
+    workers = min(torch.get_num_threads(), len(grus))
+    jobs = list(zip(grus, sequences, seeds))
+    if workers <= 1:
+        return [gru.fit(inputs, labels, seed=seed) for gru, inputs, seed in jobs]
+    from concurrent.futures import ThreadPoolExecutor
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(lambda job: job[0].fit(job[1], labels, seed=job[2]), jobs))
+    finally:
+        torch.set_num_threads(previous)
 
 
 class StackedGRUStepper:

@@ -26,7 +26,7 @@ from harness.data import RolloutSet
 from harness.detect.conformal import FunctionalCP
 from harness.detect.diagnosis import Diagnosis, ModeDiagnoser, can_diagnose
 from harness.detect.fusion import MeanFusion
-from harness.detect.gru import SignalGRU, StackedGRUStepper
+from harness.detect.gru import SignalGRU, StackedGRUStepper, fit_independent
 from harness.info import MetricScaler
 
 
@@ -136,11 +136,17 @@ class SignalFusionDetector(Detector):
     def fit_grus(self, normalised: list[np.ndarray], labels: np.ndarray, *, seed: int = 0) -> Self:
         """Fit the per-signal GRUs and the fusion on already normalised training signals.
 
+        The GRUs are independent and fit in parallel threads where torch may use several
+        (:func:`~harness.detect.gru.fit_independent`); the models do not depend on it.
+
         :meth:`fit` ends here; on its own it lets a study of the GRU's training options (a copy of a fitted
         detector with other ``epochs`` or ``learning_rate``) reuse the signals instead of recomputing them.
         """
-        self.grus_ = {name: SignalGRU.like(self).fit([z[:, q] for z in normalised], labels, seed=seed + q)
-                      for q, name in enumerate(self.signal_names)}
+        names = self.signal_names
+        fitted = fit_independent([SignalGRU.like(self) for _ in names],
+                                 [[z[:, q] for z in normalised] for q in range(len(names))], labels,
+                                 [seed + q for q in range(len(names))])
+        self.grus_ = dict(zip(names, fitted))
         self.fusion_ = MeanFusion().fit(self.signal_names, self._probabilities(normalised))
         return self
 

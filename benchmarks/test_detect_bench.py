@@ -12,7 +12,9 @@ Run on one core: ``OMP_NUM_THREADS=1 taskset -c 1 .venv/bin/python -m pytest ben
   monitor is compared to (goal: the monitor costs at most a fifth of it).
 * ``gru-epoch``: one epoch of the GRU's schedule (the optimiser steps of one pass in batches of whole
   sequences) over 300k steps (1,000 sequences x 300) at hidden 32 and 256, backpropagating through whole
-  sequences (the default, one pass) and through 50-step parts (``truncation=50``: a sixth of a pass).
+  sequences (the default, one pass) and through 50-step parts (``truncation=50``: a sixth of a pass); and
+  the reference, the same epoch through torch's own ``nn.GRU`` and autograd (how SignalGRU trained before
+  :mod:`harness.detect.gru_sequence`), at hidden 256.
 * ``tri-info-fit``: a default ``tri-info`` fit (VAE at most 2,000 steps, hidden 256, 50 epochs) on 300 rollouts
   x 400 steps of 256-d embeddings (goal: <= 3 minutes on 2 cores), one round.
 """
@@ -83,6 +85,37 @@ def test_gru_training_epoch_300k_steps(benchmark, hidden, truncation):
                                                truncation=truncation).fit(sequences, labels),
                              rounds=2, iterations=1)
     assert gru.updates_ == 63 and gru.passes_ == 1
+
+
+@pytest.mark.benchmark(group="gru-epoch")
+def test_reference_torch_gru_training_epoch_300k_steps(benchmark):
+    """The same epoch as above at hidden 256 through ``nn.GRU``'s autograd: batches of 16, Adam, dropout."""
+    import torch
+
+    from harness.detect.gru import padded_batch
+
+    rng = np.random.default_rng(0)
+    labels = torch.as_tensor(np.arange(1000) % 2, dtype=torch.float32)
+    sequences = [rng.normal(size=300) + float(label) * np.linspace(0, 1, 300) for label in labels]
+    gru = torch.nn.GRU(1, 256, batch_first=True)
+    head = torch.nn.Sequential(torch.nn.Linear(256, 128), torch.nn.ReLU(), torch.nn.Dropout(0.1),
+                               torch.nn.Linear(128, 1))
+    optimizer = torch.optim.Adam([*gru.parameters(), *head.parameters()], lr=1e-3, weight_decay=1e-4)
+
+    def epoch() -> int:
+        updates = 0
+        for start in range(0, len(sequences), 16):
+            inputs, mask = padded_batch(sequences[start:start + 16], torch.float32)
+            logits = head(gru(inputs)[0]).squeeze(-1)
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(
+                logits, labels[start:start + 16, None].expand_as(logits), weight=mask)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            updates += 1
+        return updates
+
+    assert benchmark.pedantic(epoch, rounds=2, iterations=1) == 63
 
 
 @pytest.mark.benchmark(group="tri-info-fit")

@@ -84,7 +84,7 @@ def run(layers: list[Layer], x: np.ndarray) -> np.ndarray:
     return x
 
 
-_LINEAR, _LAYER_NORM, _LEAKY_RELU, _RELU = 0, 1, 2, 3
+_LINEAR, _LAYER_NORM, _LEAKY_RELU, _RELU, _MIN_MAX, _ROUND = 0, 1, 2, 3, 4, 5
 
 
 class SingleMLP:
@@ -93,9 +93,13 @@ class SingleMLP:
 
     The network is flattened into an op table (kind, fan-in, fan-out, offsets), float32 weights and float64
     biases and norm parameters, so that a single kernel runs any such stack (see the module notes).
+    ``min_max=(low, span)`` scales the inputs to ``(x - low) / span`` first and ``round_outputs`` rounds the
+    outputs to float32 precision (as float64) last, both in the same call and with the same float64
+    operations as NumPy's, so that a projection's whole step is one call.
     """
 
-    def __init__(self, *modules: Any) -> None:
+    def __init__(self, *modules: Any, min_max: tuple[np.ndarray, np.ndarray] | None = None,
+                 round_outputs: bool = False) -> None:
         from torch import nn
 
         ops: list[list[int]] = []
@@ -118,6 +122,10 @@ class SingleMLP:
 
         layers = [layer for module in modules
                   for layer in (list(module) if isinstance(module, nn.Sequential) else [module])]
+        if min_max is not None:
+            low, span = (np.asarray(value, dtype=np.float64).ravel() for value in min_max)
+            add(_MIN_MAX, low.size, low.size, None, low, span)
+            width = low.size
         for layer in layers:
             tensors = {name: p.detach().double().numpy() for name, p in layer.named_parameters()}
             if isinstance(layer, nn.Linear):
@@ -135,8 +143,10 @@ class SingleMLP:
             elif not isinstance(layer, nn.Dropout):  # dropout is the identity at inference
                 raise TypeError(f"SingleMLP has no counterpart for {type(layer).__name__} (or it comes before the "
                                 "first Linear)")
-        if width is None:
+        if width is None or not any(op[0] == _LINEAR for op in ops):
             raise ValueError("SingleMLP needs at least one Linear layer")
+        if round_outputs:
+            add(_ROUND, width, width, None)
         self.in_features = ops[0][1]
         self.out_features = width
         self._ops = np.array(ops, dtype=np.int64)
@@ -189,6 +199,12 @@ def _run_rows(rows: np.ndarray, ops: np.ndarray, scalars: np.ndarray, weights: n
                 for i in range(size):
                     if current[i] < 0.0:
                         current[i] *= scalars[op]
+            elif kind == _MIN_MAX:
+                for i in range(size):
+                    current[i] = (current[i] - params[param_at + i]) / params[param_at + size + i]
+            elif kind == _ROUND:
+                for i in range(size):
+                    current[i] = np.float32(current[i])
             else:
                 for i in range(size):
                     current[i] = max(current[i], 0.0)

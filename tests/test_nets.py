@@ -41,6 +41,22 @@ def test_single_mlp_matches_torch_in_float32_and_gives_each_row_the_same_bits_in
     assert np.array_equal(nets.SingleMLP(model[:4], model[4:])(x), batch)  # several modules chain
 
 
+def test_single_mlp_scales_its_inputs_and_rounds_its_outputs_exactly_as_numpy_does():
+    """``min_max`` and ``round_outputs`` put a projection's NumPy pre- and post-processing in the same call
+    with the same float64 operations: the results equal scaling before and rounding after, bit for bit."""
+    torch.manual_seed(2)
+    model = nn.Sequential(nn.Linear(6, 9), nn.LeakyReLU(0.1), nn.Linear(9, 4)).eval()
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(25, 6)) * 40.0
+    low, span = rng.normal(size=6), rng.uniform(0.5, 3.0, size=6)
+    separate = nets.SingleMLP(model)((x - low) / span).astype(np.float32).astype(np.float64)
+    fused = nets.SingleMLP(model, min_max=(low, span), round_outputs=True)(x)
+    assert np.array_equal(fused, separate)
+    assert not np.array_equal(nets.SingleMLP(model, min_max=(low, span))(x), separate)  # rounding does happen
+    with pytest.raises(ValueError, match="Linear expects 6 inputs after a layer of 5"):
+        nets.SingleMLP(model, min_max=(low[:5], span[:5]))
+
+
 def test_single_mlp_refuses_what_it_cannot_run():
     with pytest.raises(TypeError, match="SiLU"):
         nets.SingleMLP(nn.Sequential(nn.Linear(3, 4), nn.SiLU()))

@@ -360,17 +360,35 @@ def test_cli_report_publish_and_dashboard(run, tmp_path):
     assert result.exit_code == 2 and "no matrix.json" in result.output
 
 
+def _suite_script(name: str):
+    """A script of benchmarks/suites, imported as a module."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "suites" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_comparing_a_run_with_itself_gives_a_zero_gap_on_every_protocol_it_ran(run):
+    """benchmarks/suites/compare_runs.py pairs each cell with the other run's of the same protocol and seed."""
+    table = _suite_script("compare_runs").compare(str(run), str(run), "stac")
+    ran = {r.protocol_label for r in load_results(run) if r.ok and r.detector == "stac"}
+    assert set(table.index) == ran and len(ran) == 3
+    assert (table["auc_before"] == table["auc_after"]).all() and (table["gap"] == 0).all()
+    assert (table["verdict"] == "indistinguishable").all() and (table["n"] == 2).all()
+    assert (table["fit_s before"] == table["fit_s after"]).all() and (table["fit_s after"] >= 0).all()
+    with pytest.raises(SystemExit, match="no finished cell of detector 'nothing'"):
+        _suite_script("compare_runs").compare(str(run), str(run), "nothing")
+
+
 def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run, capsys):
     """benchmarks/suites/findings.py reads the comparisons' pairs from the cells' parameters (the h_a GRU with
     the h_a LogReg; the triplet at W = 20 against the most common W, 10) and prints each with its interval."""
-    import importlib.util
-
     from harness.rundir import read_results
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "suites" / "findings.py"
-    spec = importlib.util.spec_from_file_location("findings", path)
-    findings = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(findings)
+    findings = _suite_script("findings")
     results = read_results(run)
     pairs = findings.comparison_pairs(findings.signal_cells(findings.cells_frame(results)))
     assert pairs == {"GRU against LogReg": [("gru[h_a]", "logreg[h_a]")], "triplet against all eight": [],

@@ -54,10 +54,15 @@ unregularised GRU (hidden 32, rate 1e-2, no weight decay or dropout, 150
 epochs; ``benchmarks/suites/gru_fit_check.py``) fits diffusion ManiSkill's
 signals but not two of act ManiSkill's (see leaderboards/v1/floor-study).
 
-Training runs in float32. Batch inference runs in float64 (a copy of the
-weights); one step at a time (:class:`StackedGRUStepper`, the online
-monitor's path) runs its matrix products in float32, and agrees with the
-batch to about 1e-7.
+Training runs in float32 through :func:`~harness.detect.gru_sequence.gru_sequence`
+(torch's GRU equations with a hand-written backward pass, 1.3–1.7× faster
+than ``nn.GRU``'s autograd at hidden 256; the measurements quoted above were
+taken with ``nn.GRU``), dropout drawing from the fit's own generator; the
+module is an ordinary ``nn.GRU`` and head. :func:`fit_independent` fits
+several signals' GRUs in parallel threads. Batch inference runs in float64
+(a copy of the weights, through ``nn.GRU``); one step at a time
+(:class:`StackedGRUStepper`, the online monitor's path) runs its matrix
+products in float32, and agrees with the batch to about 1e-7.
 """
 
 from __future__ import annotations
@@ -416,10 +421,42 @@ class StackedGRUStepper:
     def step(self, x: np.ndarray | float) -> np.ndarray:
         """Advance every GRU by one step with its input ``x[i]``; return each P(failure), NaN where ``x[i]`` is NaN."""
         out = np.empty(len(self._w_ih))
-        _gru_step(np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64), self._w_ih, self._b_ih, self._w_hh,
-                  self._b_hh, self._head_1, self._head_1_bias, self._head_2, self._head_2_bias, self._hidden,
-                  self._hidden_single, self._gates, self._activations, self._scratch, out)
+        _gru_step(np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64), *self._arrays(), out)
         return out
+
+    def step_scaled(self, values: np.ndarray, center: np.ndarray, scale: np.ndarray, clip: float,
+                    columns: np.ndarray, scaled: np.ndarray) -> float:
+        """One step from raw signal ``values`` in one compiled call, for an online monitor: write
+        ``(values - center) / scale`` to ``scaled``, feed it clipped to ±``clip`` to the GRUs (``inf``: no
+        clipping; NaN stays NaN), and return the mean P(failure) of the GRUs ``columns``, summed in that
+        order (NaN where one of them is unscored)."""
+        return _scaled_step(values, center, scale, clip, columns, scaled, *self._arrays(),
+                            np.empty(len(self._w_ih)))
+
+    def _arrays(self) -> tuple[np.ndarray, ...]:
+        return (self._w_ih, self._b_ih, self._w_hh, self._b_hh, self._head_1, self._head_1_bias, self._head_2,
+                self._head_2_bias, self._hidden, self._hidden_single, self._gates, self._activations,
+                self._scratch)
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _scaled_step(values: np.ndarray, center: np.ndarray, scale: np.ndarray, clip: float, columns: np.ndarray,
+                 scaled: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray, b_hh: np.ndarray,
+                 head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray, head_2_bias: np.ndarray,
+                 hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray, activations: np.ndarray,
+                 scratch: np.ndarray, probabilities: np.ndarray) -> float:
+    """:meth:`StackedGRUStepper.step_scaled`: the scaling of :class:`~harness.info.MetricScaler` (the same
+    float64 operations), :func:`_gru_step`, and the mean of the fused probabilities."""
+    bounded = np.empty(values.shape[0])
+    for q in range(values.shape[0]):
+        scaled[q] = (values[q] - center[q]) / scale[q]
+        bounded[q] = -clip if scaled[q] < -clip else (clip if scaled[q] > clip else scaled[q])
+    _gru_step(bounded, w_ih, b_ih, w_hh, b_hh, head_1, head_1_bias, head_2, head_2_bias, hidden, hidden_single,
+              gates, activations, scratch, probabilities)
+    total = 0.0
+    for column in columns:
+        total += probabilities[column]
+    return total / columns.shape[0]
 
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")

@@ -30,7 +30,7 @@ from harness.detect.gru import SignalGRU, StackedGRUStepper, fit_independent
 from harness.info import MetricScaler
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class StepResult:
     """What an online monitor reports after each step.
 
@@ -239,8 +239,8 @@ class SignalMonitor:
     """Online counterpart of :meth:`SignalFusionDetector.score`: the same numbers, one step at a time.
 
     Everything a step needs that does not depend on the step is prepared here, once: the fused columns and,
-    with a horizon, θ and its alarm bound at every step. A step is then the signal stream, one scaling, one
-    compiled call for the GRUs, and two lookups.
+    with a horizon, θ and its alarm bound at every step. A step is then the signal stream, one compiled call
+    for the scaling, the GRUs and the fusion, and two lookups.
     """
 
     def __init__(self, detector: SignalFusionDetector, stream: Any, horizon: int | None) -> None:
@@ -248,8 +248,11 @@ class SignalMonitor:
         self._stream = stream
         self._grus = StackedGRUStepper([detector.grus_[name] for name in detector.signal_names])
         self._mean, self._std = detector.fusion_.statistics(detector.fuse)
-        self._columns = [detector.signal_names.index(s) for s in (detector.fuse or detector.signal_names)]
-        self._scaler = detector.scaler_
+        self._columns = np.array([detector.signal_names.index(s) for s in (detector.fuse or detector.signal_names)],
+                                 dtype=np.int64)
+        scaler = detector.scaler_
+        self._center, self._scale = scaler.center_, scaler.scale_
+        self._clip = np.inf if scaler.clip is None else float(scaler.clip)
         self._diagnoser: ModeDiagnoser | None = getattr(detector, "diagnoser_", None)
         self.horizon = horizon
         cp: FunctionalCP | None = getattr(detector, "cp_", None)
@@ -275,8 +278,9 @@ class SignalMonitor:
         return self._advance(record, {}).score
 
     def _advance(self, record: StepRecord, extra: dict[str, np.ndarray]) -> StepResult:
-        z, clipped = self._scaler.scaled_and_clipped(self._stream.update(record, extra))
-        p_fail = float(self._grus.step(clipped)[self._columns].sum()) / len(self._columns)
+        z = np.empty(len(self._names))
+        p_fail = self._grus.step_scaled(self._stream.update(record, extra), self._center, self._scale, self._clip,
+                                        self._columns, z)
         score = (p_fail - self._mean) / self._std
         progress = threshold = None
         alarm = False

@@ -80,7 +80,8 @@ class IdentityProjection:
         return self
 
     def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return np.hstack(modalities), np.asarray(actions, dtype=np.float64)
+        states = modalities[0] if len(modalities) == 1 else np.hstack(modalities)
+        return np.asarray(states, dtype=np.float64), np.asarray(actions, dtype=np.float64)
 
     def to_state(self) -> dict[str, Any]:
         return {"params": {"state_fields": list(self.state_fields)}}
@@ -304,28 +305,35 @@ class VAEProjection:
         return losses
 
     def _encoders(self) -> tuple[Any, list[Any], Any]:
-        """Compiled encoders (posterior mean only, :class:`harness.nets.SingleMLP`), built once from the modules:
-        the action encoder, the state branches and the fusion; with one state modality, the branch and the
-        fusion are one network (concatenating one branch is the identity), so a step makes two calls."""
+        """Compiled encoders (posterior mean only, :class:`harness.nets.SingleMLP`), built once from the modules
+        with the min-max scaling of their inputs and the float32 rounding of their outputs inside: the action
+        encoder, the state branches and the fusion; with one state modality, the branch and the fusion are one
+        network (concatenating one branch is the identity), so a step makes two calls."""
         from harness.nets import SingleMLP
 
         if not hasattr(self, "action_model_"):
             raise NotFittedError("VAEProjection is not fitted yet: call fit(train) first")
         if getattr(self, "_compiled_encoders", None) is None:
             model = self.state_model_
+            scalings = [(scaler.low, scaler.span) for scaler in self.state_scalers_]
             if len(model.branches) == 1:
-                branches, fuse = [SingleMLP(model.branches[0], model.fuse, model.mean)], None
+                branches = [SingleMLP(model.branches[0], model.fuse, model.mean, min_max=scalings[0],
+                                      round_outputs=True)]
+                fuse = None
             else:
-                branches, fuse = [SingleMLP(branch) for branch in model.branches], SingleMLP(model.fuse, model.mean)
-            self._compiled_encoders = (SingleMLP(self.action_model_.encoder, self.action_model_.mean), branches, fuse)
+                branches = [SingleMLP(branch, min_max=scaling) for branch, scaling in zip(model.branches, scalings)]
+                fuse = SingleMLP(model.fuse, model.mean, round_outputs=True)
+            action_encoder = SingleMLP(self.action_model_.encoder, self.action_model_.mean,
+                                       min_max=(self.action_scaler_.low, self.action_scaler_.span),
+                                       round_outputs=True)
+            self._compiled_encoders = (action_encoder, branches, fuse)
         return self._compiled_encoders
 
     def project(self, modalities: Sequence[np.ndarray], actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior means of states (one array per modality, rows = steps) and actions."""
         action_encoder, branches, fuse = self._encoders()
-        encoded = [branch(scaler(rows)) for branch, scaler, rows in zip(branches, self.state_scalers_, modalities)]
-        states = encoded[0] if fuse is None else fuse(np.hstack(encoded))
-        return _snap(states), _snap(action_encoder(self.action_scaler_(actions)))
+        encoded = [branch(rows) for branch, rows in zip(branches, modalities)]
+        return (encoded[0] if fuse is None else fuse(np.hstack(encoded))), action_encoder(actions)
 
     def transform(self, rollout: Rollout) -> tuple[np.ndarray, np.ndarray]:
         return self.project(_state_rows(rollout, self.state_fields), rollout.action_emb)

@@ -105,7 +105,7 @@ def test_reference_torch_gru_training_epoch_300k_steps(benchmark):
     def epoch() -> int:
         updates = 0
         for start in range(0, len(sequences), 16):
-            inputs, mask = padded_batch(sequences[start:start + 16], torch.float32)
+            inputs, mask = padded_batch([s[:, None] for s in sequences[start:start + 16]], torch.float32)
             logits = head(gru(inputs)[0]).squeeze(-1)
             loss = torch.nn.functional.binary_cross_entropy_with_logits(
                 logits, labels[start:start + 16, None].expand_as(logits), weight=mask)

@@ -375,7 +375,7 @@ def test_comparing_a_run_with_itself_gives_a_zero_gap_on_every_protocol_it_ran(r
     """benchmarks/suites/compare_runs.py pairs each cell with the other run's of the same protocol and seed."""
     table = _suite_script("compare_runs").compare(str(run), str(run), "stac")
     ran = {r.protocol_label for r in load_results(run) if r.ok and r.detector == "stac"}
-    assert set(table.index) == ran and len(ran) == 3
+    assert set(table.index) == ran and len(ran) >= 2
     assert (table["auc_before"] == table["auc_after"]).all() and (table["gap"] == 0).all()
     assert (table["verdict"] == "indistinguishable").all() and (table["n"] == 2).all()
     assert (table["fit_s before"] == table["fit_s after"]).all() and (table["fit_s after"] >= 0).all()

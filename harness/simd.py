@@ -39,7 +39,7 @@ _SINGLE_LN2_LO = _SINGLE(-2.12194440e-4)
 _SINGLE_INV_LN2 = _SINGLE(1.44269504088896338700)
 _SINGLE_SHIFTER = _SINGLE(12582912.0)  # 1.5 * 2**23
 _SINGLE_LOW, _SINGLE_HIGH = _SINGLE(-87.0), _SINGLE(88.0)
-_SINGLE_ONE, _SINGLE_TWO = _SINGLE(1.0), _SINGLE(2.0)
+_SINGLE_ONE = _SINGLE(1.0)
 _SINGLE_TAYLOR = tuple(_SINGLE(1.0 / factorial) for factorial in (5040.0, 720.0, 120.0, 24.0, 6.0, 2.0, 1.0, 1.0))
 _SINGLE_BIAS = np.int32(127)
 
@@ -79,19 +79,31 @@ def exp(x: np.ndarray, out: np.ndarray, work: np.ndarray, factor: float = 1.0) -
 
 
 @numba.njit(**_JIT)
+def _sigmoid_of_exp(out: np.ndarray, one: float) -> None:
+    """``out = 1 / (1 + out)`` in place, where ``out`` holds e^-x (``one`` in ``out``'s precision)."""
+    for i in range(out.shape[0]):
+        out[i] = one / (one + out[i])
+
+
+@numba.njit(**_JIT)
+def _tanh_of_exp(out: np.ndarray, one: float) -> None:
+    """``out = 1 − 2 / (out + 1)`` in place, where ``out`` holds e^2x (``one`` in ``out``'s precision)."""
+    for i in range(out.shape[0]):
+        out[i] = one - (one + one) / (out[i] + one)
+
+
+@numba.njit(**_JIT)
 def sigmoid(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     """``out = 1 / (1 + e^-x)`` elementwise (three distinct arrays, as for :func:`exp`)."""
     exp(x, out, work, -1.0)
-    for i in range(x.shape[0]):
-        out[i] = 1.0 / (1.0 + out[i])
+    _sigmoid_of_exp(out, 1.0)
 
 
 @numba.njit(**_JIT)
 def tanh(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     """``out = tanh x = 1 − 2 / (e^2x + 1)`` elementwise, absolute error about 1e-16 (distinct arrays)."""
     exp(x, out, work, 2.0)
-    for i in range(x.shape[0]):
-        out[i] = 1.0 - 2.0 / (out[i] + 1.0)
+    _tanh_of_exp(out, 1.0)
 
 
 @numba.njit(**_JIT)
@@ -118,16 +130,14 @@ def exp_single(x: np.ndarray, out: np.ndarray, work: np.ndarray, factor: float =
 def sigmoid_single(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     """``out = 1 / (1 + e^-x)`` for float32 arrays (three distinct arrays)."""
     exp_single(x, out, work, -1.0)
-    for i in range(x.shape[0]):
-        out[i] = _SINGLE_ONE / (_SINGLE_ONE + out[i])
+    _sigmoid_of_exp(out, _SINGLE_ONE)
 
 
 @numba.njit(**_JIT)
 def tanh_single(x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     """``out = 1 − 2 / (e^2x + 1)`` for float32 arrays, absolute error about 1e-7 (three distinct arrays)."""
     exp_single(x, out, work, 2.0)
-    for i in range(x.shape[0]):
-        out[i] = _SINGLE_ONE - _SINGLE_TWO / (out[i] + _SINGLE_ONE)
+    _tanh_of_exp(out, _SINGLE_ONE)
 
 
 @numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract"})

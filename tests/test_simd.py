@@ -26,15 +26,6 @@ def test_exp_is_within_two_ulps_of_numpy_and_clamps_where_float64_would_overflow
     assert np.max(np.abs(out - expected) / np.spacing(expected)) <= 2
 
 
-@pytest.mark.parametrize(("kernel", "reference"), [
-    (simd.sigmoid, lambda x: 0.5 * (1.0 + np.tanh(0.5 * x))),
-    (simd.tanh, np.tanh),
-])
-def test_sigmoid_and_tanh_match_numpy_to_float64_rounding(kernel, reference):
-    x = _inputs()
-    out, work = np.empty_like(x), np.empty_like(x)
-    kernel(x, out, work)
-    np.testing.assert_allclose(out, reference(x), rtol=0, atol=5e-16)
 
 
 @pytest.mark.parametrize("rows", [1, 7, 8, 13, 768])
@@ -67,13 +58,19 @@ def test_single_precision_exp_is_within_two_float32_ulps_and_clamps_to_its_range
     assert np.isfinite(out).all() and out.min() > 0
 
 
-@pytest.mark.parametrize(("kernel", "reference"), [
-    (simd.sigmoid_single, lambda x: 0.5 * (1.0 + np.tanh(0.5 * x))),
-    (simd.tanh_single, np.tanh),
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+@pytest.mark.parametrize(("kernel", "reference", "inputs", "tolerance"), [
+    (simd.sigmoid, _sigmoid, _inputs, 5e-16),
+    (simd.tanh, np.tanh, _inputs, 5e-16),
+    (simd.sigmoid_single, _sigmoid, _single_inputs, 3e-7),
+    (simd.tanh_single, np.tanh, _single_inputs, 3e-7),
 ])
-def test_single_precision_sigmoid_and_tanh_are_within_float32_rounding(kernel, reference):
-    x = _single_inputs()
+def test_sigmoid_and_tanh_match_numpy_to_their_precisions_rounding(kernel, reference, inputs, tolerance):
+    x = inputs()
     out, work = np.empty_like(x), np.empty_like(x)
     kernel(x, out, work)
-    assert out.dtype == np.float32
-    np.testing.assert_allclose(out, reference(x.astype(np.float64)), rtol=0, atol=3e-7)
+    assert out.dtype == x.dtype
+    np.testing.assert_allclose(out, reference(x.astype(np.float64)), rtol=0, atol=tolerance)

@@ -55,9 +55,10 @@ epochs; ``benchmarks/suites/gru_fit_check.py``) fits diffusion ManiSkill's
 signals but not two of act ManiSkill's (see leaderboards/v1/floor-study).
 
 Training runs in float32 through :func:`~harness.detect.gru_sequence.gru_sequence`
-(torch's GRU equations with a hand-written backward pass, 1.3–1.7× faster
-than ``nn.GRU``'s autograd at hidden 256; the measurements quoted above were
-taken with ``nn.GRU``), dropout drawing from the fit's own generator; the
+(torch's GRU equations with a hand-written backward pass; an epoch takes
+1.4–1.7× less time than through ``nn.GRU``'s autograd at hidden 256 and 4×
+less at hidden 32, ``benchmarks/test_detect_bench.py``; the AUCs quoted
+above were measured with ``nn.GRU``), dropout drawing from the fit's own generator; the
 module is an ordinary ``nn.GRU`` and head. :func:`fit_independent` fits
 several signals' GRUs in parallel threads. Batch inference runs in float64
 (a copy of the weights, through ``nn.GRU``); one step at a time

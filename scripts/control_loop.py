@@ -3,8 +3,9 @@
     .venv/bin/python scripts/control_loop.py [STORE] [CHECKPOINT] [ENV] [POLICY-NAME]
 
 Defaults are the v1 benchmark's PyBullet pull ACT (``bash benchmarks/suites/v1.sh train``). The detector is
-fitted and calibrated on that policy's stored rollouts; then five fresh episodes run with the monitor in
-the loop, printing the first alarm, its diagnosed mode and the cost of the monitor against the policy call.
+fitted and calibrated on that policy's stored rollouts; then five fresh episodes, as long as the longest
+stored one (the horizon the monitor's threshold was calibrated over), run with the monitor in the loop,
+printing the first alarm, its diagnosed mode and the cost of the monitor against the policy call.
 """
 
 from __future__ import annotations
@@ -23,16 +24,17 @@ def main(store: str = "runs/v1/store", checkpoint: str = "runs/v1/ckpt/act-pb-pu
     rollouts = RolloutStore(store).read(policy=policy_name, env=env_id)
     train, calibration, _ = rollouts.split((0.6, 0.2, 0.2), seed=0)
     detector = harness.make_detector("tri-info").fit(train, seed=0).calibrate(calibration, alpha=0.1)
-    env = harness.make_env(env_id, seed=0, terminate_on_success=False)
+    horizon = int(rollouts.lengths().max())
+    env = harness.make_env(env_id, seed=0, terminate_on_success=False, max_steps=horizon)
     policy = harness.make_policy("lerobot-act", checkpoint=checkpoint)
-    monitor = detector.monitor(horizon=env.get_wrapper_attr("max_steps"))
+    monitor = detector.monitor(horizon=horizon)
     policy_s, monitor_s = [], []
     for seed in range(1000, 1005):
         obs, info = env.reset(seed=seed)
         policy.reset(seed)
         monitor.reset()
         first_alarm, succeeded = None, False
-        for t in range(env.get_wrapper_attr("max_steps")):
+        for t in range(horizon):
             started = time.perf_counter()
             action = policy.act(obs)
             record = policy.last_record()

@@ -4,15 +4,19 @@
 
 On synthetic rollouts of the given size, times the projection's fit (both VAEs at their defaults), the
 windowed metrics of every rollout (no cache), and one GRU epoch of one signal at the defaults, and prints
-the estimate of a whole default fit (three GRUs x ``epochs``). One GRU epoch stands for all of them: every
-epoch and signal has the same shape of work. ``benchmarks/test_detect_bench.py::tri-info-fit`` times the
+the estimate of a whole default fit (three GRUs x ``epochs``, in rounds of as many threads as torch may use,
+as :func:`harness.detect.gru.fit_independent` runs them). One GRU epoch stands for all of them: every epoch
+and signal has the same shape of work. ``benchmarks/test_detect_bench.py::tri-info-fit`` times the
 whole fit in one go.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
+
+import torch
 
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.gru import SignalGRU
@@ -40,13 +44,19 @@ def main() -> None:
     signals_s = time.perf_counter() - started
     scaler = MetricScaler(detector.scaling, detector.clip).fit(values)
     first_signal = [scaler.transform(v)[:, 0] for v in values]
+    threads = torch.get_num_threads()
+    signals_n = len(detector.signal_names)
+    rounds = math.ceil(signals_n / threads)  # fit_independent's threads, each fit single-threaded
+    torch.set_num_threads(1 if signals_n > 1 else threads)
     started = time.perf_counter()
     SignalGRU(**{**SignalGRU.like(detector).get_params(), "epochs": 1}).fit(first_signal, train.labels())
     epoch_s = time.perf_counter() - started
-    grus_s = len(detector.signal_names) * detector.epochs * epoch_s
+    torch.set_num_threads(threads)
+    grus_s = rounds * detector.epochs * epoch_s
     print(f"{args.rollouts} rollouts x {args.steps} steps, {args.embedding}-d embeddings: projection fit "
           f"{projection_s:.1f} s; signals {signals_s:.1f} s; one GRU epoch {epoch_s:.1f} s, so "
-          f"{len(detector.signal_names)} GRUs x {detector.epochs} epochs ~ {grus_s:.0f} s; "
+          f"{signals_n} GRUs x {detector.epochs} epochs in {rounds} round(s) of {threads} "
+          f"thread(s) ~ {grus_s:.0f} s (more where the threads share memory bandwidth); "
           f"a whole fit ~ {projection_s + signals_s + grus_s:.0f} s")
 
 

@@ -160,6 +160,30 @@ def test_stepper_equals_batch_and_state_round_trips():
     np.testing.assert_array_equal(rebuilt.predict_proba(sequences[:2])[1], grus[0].predict_proba(sequences[:2])[1])
 
 
+def test_a_scaled_step_is_the_scaler_then_the_step_then_the_fused_mean():
+    """step_scaled (the monitor's one call) equals MetricScaler's transforms, step() and the mean of the fused
+    columns, NaN kept NaN, clipping on or off."""
+    from harness.info import MetricScaler
+
+    sequences, labels = _sequences(12)
+    grus = [SignalGRU(hidden_size=16, epochs=2).fit(sequences, labels, seed=s) for s in range(3)]
+    rng = np.random.default_rng(4)
+    raw = rng.normal(scale=4.0, size=(30, 3))
+    raw[:4] = np.nan
+    raw[10, 1] = np.nan
+    columns = np.array([2, 0])
+    for clip in (1.5, None):
+        scaler = MetricScaler("robust", clip).fit([rng.normal(size=(50, 3))])
+        fused, separate = StackedGRUStepper(grus), StackedGRUStepper(grus)
+        for values in raw:
+            scaled = np.empty(3)
+            p_fail = fused.step_scaled(values, scaler.center_, scaler.scale_, np.inf if clip is None else clip,
+                                       columns, scaled)
+            expected = separate.step(scaler.transform(values))[columns]
+            np.testing.assert_array_equal(scaled, scaler.transform(values, clipped=False))
+            assert np.array_equal(p_fail, expected.sum() / 2, equal_nan=True)
+
+
 def test_gru_input_errors():
     with pytest.raises(NotFittedError):
         SignalGRU().predict_proba([np.zeros(3)])

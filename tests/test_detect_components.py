@@ -56,6 +56,42 @@ def test_independent_fits_in_threads_give_the_sequential_models_and_restore_torc
     assert all(torch.equal(alone[name], models[2][1][name]) for name in alone)
 
 
+def test_a_cell_on_one_torch_thread_may_fit_its_signals_in_more_threads(monkeypatch):
+    """independent_fit_threads (what the runner sets for a cell with cores to itself) overrides torch's one
+    thread: the fits run in worker threads, and the models are the sequential ones."""
+    import threading
+
+    import torch
+
+    from harness.detect.gru import fit_independent, independent_fit_threads
+
+    sequences, labels = _sequences(12)
+    inputs = [sequences, [2 * s for s in sequences]]
+    fitted_in: set[str] = set()
+    fit = SignalGRU.fit
+
+    def recording_fit(self, *args, **kwargs):
+        fitted_in.add(threading.current_thread().name)
+        return fit(self, *args, **kwargs)
+
+    previous = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        sequential = fit_independent([SignalGRU(hidden_size=8, epochs=2) for _ in inputs], inputs, labels, [1, 2])
+        monkeypatch.setattr(SignalGRU, "fit", recording_fit)
+        with independent_fit_threads(2):
+            threaded = fit_independent([SignalGRU(hidden_size=8, epochs=2) for _ in inputs], inputs, labels, [1, 2])
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(previous)
+    assert threading.main_thread().name not in fitted_in and len(fitted_in) == 2
+    for one, other in zip(sequential, threaded):
+        assert all(torch.equal(one.model_.state_dict()[k], v) for k, v in other.model_.state_dict().items())
+    with pytest.raises(ValueError, match="at least 1"):
+        with independent_fit_threads(0):
+            pass
+
+
 def test_gru_architecture_matches_the_paper():
     sequences, labels = _sequences(8)
     module = SignalGRU(hidden_size=32, epochs=1).fit(sequences, labels).model_

@@ -432,3 +432,17 @@ def test_the_readme_documents_every_matrix_key():
     expected |= {(name, "[[protocols]]") for name in ProtocolConfig.model_fields}
     expected |= {(name, "[[detectors]]") for name in DetectorConfig.model_fields}
     assert expected == documented
+
+
+def test_local_cells_get_their_share_of_the_cores_for_independent_fits(monkeypatch):
+    """With one worker a local cell fits its independent models on every core (the task carries the share, so
+    pool workers get theirs the same way)."""
+    import os
+
+    from harness.protocols import runner
+
+    cores = len(os.sched_getaffinity(0))
+    monkeypatch.setattr(runner, "execute_task", lambda task: task.fit_threads)
+    tasks = [runner.Task(cell=None, key=f"k{i}", store=Path("s"), out=Path("o"), provenance={}) for i in range(2)]
+    assert [threads for _, threads in runner._local_outcomes(tasks, 1)] == [cores, cores]
+    assert tasks[0].fit_threads == 1  # the planned tasks themselves are unchanged

@@ -68,9 +68,11 @@ products in float32, and agrees with the batch to about 1e-7.
 
 from __future__ import annotations
 
+import contextvars
 import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, Self
 
 import numba
@@ -352,18 +354,35 @@ class SignalGRU:
         return gru
 
 
+_FIT_THREADS: contextvars.ContextVar[int | None] = contextvars.ContextVar("independent_fit_threads", default=None)
+
+
+@contextmanager
+def independent_fit_threads(threads: int) -> Iterator[None]:
+    """Let :func:`fit_independent` use ``threads`` threads inside this block, whatever torch's own thread count:
+    for a protocol cell, which runs torch on one thread (so that its other results do not depend on the
+    machine) but may have more cores to itself. The models do not change."""
+    if threads < 1:
+        raise ValueError(f"threads must be at least 1, got {threads}")
+    token = _FIT_THREADS.set(threads)
+    try:
+        yield
+    finally:
+        _FIT_THREADS.reset(token)
+
+
 def fit_independent(grus: Sequence[SignalGRU], sequences: Sequence[Sequence[np.ndarray]], labels: Sequence[int],
                     seeds: Sequence[int]) -> list[SignalGRU]:
     """Fit unrelated GRUs (one per signal), ``grus[i]`` on ``sequences[i]`` with ``seeds[i]``, and return them.
 
-    They run in as many threads as torch may use (``torch.get_num_threads()``: a protocol cell sets one, a
-    direct fit has one per core), each fit single-threaded inside, so every model is the one a sequential
-    fit gives, whatever the machine's core count. Torch's thread count is one while they run and restored
-    after.
+    They run in as many threads as torch may use (``torch.get_num_threads()``, a direct fit has one per core)
+    or as :func:`independent_fit_threads` allows, each fit single-threaded inside, so every model is the one
+    a sequential fit gives, whatever the machine's core count. Torch's thread count is one while they run and
+    restored after.
     """
     import torch
 
-    workers = min(torch.get_num_threads(), len(grus))
+    workers = min(_FIT_THREADS.get() or torch.get_num_threads(), len(grus))
     jobs = list(zip(grus, sequences, seeds))
     if workers <= 1:
         return [gru.fit(inputs, labels, seed=seed) for gru, inputs, seed in jobs]

@@ -22,7 +22,9 @@ most ``workers`` in flight, through the Ray loop ``collect`` uses too
 (:mod:`harness.ray_loop`): a cell that runs past ``cell_timeout_s`` is
 cancelled and one whose worker dies is recorded, as an ``error`` whose stage
 is ``timeout`` or ``crash``, and the other cells go on. Every cell runs with
-one torch thread, so a cell's numbers do not depend on where it ran.
+one torch thread, so a cell's numbers do not depend on where it ran; with the
+local executor it fits independent models (a detector's per-signal GRUs) on its
+share of the cores, which changes no number.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import time
 from collections.abc import Callable, Collection, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -64,6 +66,7 @@ class Task:
     out: Path
     provenance: dict[str, Any]
     superseded: tuple[str, ...] = ()
+    fit_threads: int = 1
 
 
 def store_fingerprint(store: RolloutStore) -> str:
@@ -74,8 +77,12 @@ def store_fingerprint(store: RolloutStore) -> str:
 
 
 def execute_task(task: Task) -> CellOutcome:
-    """Run one cell on its store's episodes with one torch thread (in whichever process executes it)."""
-    with _one_torch_thread():
+    """Run one cell on its store's episodes with one torch thread (in whichever process executes it), and
+    ``task.fit_threads`` threads for fitting independent models (a detector's per-signal GRUs; see
+    :func:`harness.detect.gru.independent_fit_threads`: the results do not depend on it)."""
+    from harness.detect.gru import independent_fit_threads
+
+    with _one_torch_thread(), independent_fit_threads(task.fit_threads):
         return run_cell(task.cell, RolloutStore(task.store).read(), task.key, task.provenance)
 
 
@@ -188,6 +195,10 @@ def run_matrix(matrix: Matrix, out: str | os.PathLike[str], *, executor: str = "
 
 
 def _local_outcomes(tasks: list[Task], workers: int) -> Iterable[tuple[Task, CellOutcome]]:
+    """Cells in this process (one worker) or a pool; each gets its share of this machine's cores for fitting
+    independent models (Ray tasks reserve one CPU each and keep one)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    tasks = [replace(task, fit_threads=max(1, cores // workers)) for task in tasks]
     if workers == 1 or len(tasks) <= 1:
         for task in tasks:
             yield task, execute_task(task)

@@ -432,6 +432,8 @@ class StackedGRUStepper:
         self._gates = np.empty((len(models), 3 * self._hidden_size), dtype=np.float32)
         self._activations = np.empty((len(models), self._head_1.shape[1]), dtype=np.float32)
         self._scratch = np.empty(7 * self._hidden_size)
+        self._step_inputs = np.empty(len(models))  # step_scaled's clipped inputs and probabilities, not returned
+        self._probabilities = np.empty(len(models))
         self.reset()
 
     def reset(self) -> None:
@@ -450,8 +452,8 @@ class StackedGRUStepper:
         ``(values - center) / scale`` to ``scaled``, feed it clipped to ±``clip`` to the GRUs (``inf``: no
         clipping; NaN stays NaN), and return the mean P(failure) of the GRUs ``columns``, summed in that
         order (NaN where one of them is unscored)."""
-        return _scaled_step(values, center, scale, clip, columns, scaled, *self._arrays(),
-                            np.empty(len(self._w_ih)))
+        return _scaled_step(values, center, scale, clip, columns, scaled, *self._arrays(), self._step_inputs,
+                            self._probabilities)
 
     def _arrays(self) -> tuple[np.ndarray, ...]:
         return (self._w_ih, self._b_ih, self._w_hh, self._b_hh, self._head_1, self._head_1_bias, self._head_2,
@@ -464,10 +466,9 @@ def _scaled_step(values: np.ndarray, center: np.ndarray, scale: np.ndarray, clip
                  scaled: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray, b_hh: np.ndarray,
                  head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray, head_2_bias: np.ndarray,
                  hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray, activations: np.ndarray,
-                 scratch: np.ndarray, probabilities: np.ndarray) -> float:
+                 scratch: np.ndarray, bounded: np.ndarray, probabilities: np.ndarray) -> float:
     """:meth:`StackedGRUStepper.step_scaled`: the scaling of :class:`~harness.info.MetricScaler` (the same
     float64 operations), :func:`_gru_step`, and the mean of the fused probabilities."""
-    bounded = np.empty(values.shape[0])
     for q in range(values.shape[0]):
         scaled[q] = (values[q] - center[q]) / scale[q]
         bounded[q] = -clip if scaled[q] < -clip else (clip if scaled[q] > clip else scaled[q])

@@ -183,6 +183,29 @@ def test_truncation_must_be_a_positive_number_of_steps():
         SignalGRU(truncation=0)
 
 
+
+def test_memory_horizon_spreads_the_update_gate_s_memory_over_the_horizon_and_leaves_the_other_gates():
+    """Chrono initialisation: each unit's update-gate bias is log(u), u in [1, T − 1], i.e. a memory of
+    1 + u steps at a zero input; the reset and candidate gates keep torch's initialisation."""
+    import torch
+
+    sequences, labels = _sequences(12)
+    size, horizon = 64, 150
+    chrono = SignalGRU(hidden_size=size, epochs=1, learning_rate=1e-12, memory_horizon=horizon)
+    plain = SignalGRU(hidden_size=size, epochs=1, learning_rate=1e-12)
+    chrono_gru, plain_gru = (g.fit(sequences, labels, seed=2).model_.gru for g in (chrono, plain))
+    bias = (chrono_gru.bias_ih_l0 + chrono_gru.bias_hh_l0).detach()
+    memory = 1.0 + torch.exp(bias[size:2 * size])  # 1 / (1 − z) at a zero input and state
+    assert memory.min() >= 2.0 - 1e-4 and memory.max() <= horizon + 1e-3
+    assert memory.min() < 15 and memory.max() > horizon - 15  # spread over the horizon, not bunched
+    for rows in (slice(0, size), slice(2 * size, 3 * size)):
+        assert torch.allclose(chrono_gru.bias_ih_l0[rows], plain_gru.bias_ih_l0[rows], atol=1e-9)
+    assert torch.allclose(chrono_gru.weight_hh_l0, plain_gru.weight_hh_l0, atol=1e-9)
+    again = SignalGRU(hidden_size=size, epochs=1, learning_rate=1e-12, memory_horizon=horizon)
+    assert torch.equal(again.fit(sequences, labels, seed=2).model_.gru.bias_ih_l0, chrono_gru.bias_ih_l0)
+    with pytest.raises(ValueError, match="memory_horizon must be"):
+        SignalGRU(memory_horizon=1)
+
 def test_stepper_equals_batch_and_state_round_trips():
     """The stepper's single-precision products keep it within 1e-6 of the float64 batch (observed: ~1e-9)."""
     sequences, labels = _sequences(12)

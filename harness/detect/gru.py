@@ -164,6 +164,19 @@ def _per_step_loss(logits: Any, target: Any, mask: Any) -> Any:
     return per_rollout[counts > 0].mean()
 
 
+def _chrono_update_gate(gru: Any, horizon: int) -> None:
+    """Chrono initialisation (Tallec & Ollivier, 2018) of a one-layer GRU's update gate: bias log(u), u uniform
+    on [1, horizon − 1] (drawn from torch's global generator), so that at a zero input each unit keeps its
+    state with z = u / (1 + u), a memory of 1 + u steps, spread over 2 … ``horizon``, instead of torch's z ≈ ½
+    (two steps) that a weak per-step signal must first learn to integrate away from."""
+    import torch
+
+    size = gru.hidden_size
+    with torch.no_grad():
+        gru.bias_ih_l0[size:2 * size] = torch.log(1.0 + torch.rand(size) * (horizon - 2))
+        gru.bias_hh_l0[size:2 * size] = 0.0
+
+
 class SignalGRU:
     """Sequence classifier with scikit-learn conventions: parameters in ``__init__``, learned attributes end in ``_``.
 
@@ -173,7 +186,8 @@ class SignalGRU:
 
     def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
-                 patience: int = 10, min_updates: int = 0, truncation: int | None = None) -> None:
+                 patience: int = 10, min_updates: int = 0, truncation: int | None = None,
+                 memory_horizon: int | None = None) -> None:
         self.hidden_size = hidden_size
         self.epochs = epochs
         self.batch_size = batch_size
@@ -184,12 +198,16 @@ class SignalGRU:
         self.patience = patience
         self.min_updates = min_updates
         self.truncation = truncation
+        self.memory_horizon = memory_horizon
         if truncation is not None and truncation < 1:
             raise ValueError(f"truncation must be a number of steps >= 1 or None (whole sequences), got {truncation}")
+        if memory_horizon is not None and memory_horizon < 2:
+            raise ValueError(f"memory_horizon must be a number of steps >= 2 or None (torch's initialisation), "
+                             f"got {memory_horizon}")
 
     #: The hyperparameters, in ``__init__`` order.
     PARAMS = ("hidden_size", "epochs", "batch_size", "learning_rate", "weight_decay", "dropout",
-              "validation_fraction", "patience", "min_updates", "truncation")
+              "validation_fraction", "patience", "min_updates", "truncation", "memory_horizon")
 
     @classmethod
     def like(cls, owner: Any) -> SignalGRU:
@@ -222,6 +240,8 @@ class SignalGRU:
         with _GLOBAL_SEED:  # torch initialises the weights from its global generator
             torch.manual_seed(seed)
             self.model_ = _module(self.input_dim_, self.hidden_size, self.dropout)
+            if self.memory_horizon is not None:
+                _chrono_update_gate(self.model_.gru, self.memory_horizon)
         optimizer = torch.optim.Adam(self.model_.parameters(), lr=self.learning_rate, weight_decay=self.weight_decay)
         target = torch.as_tensor(labels, dtype=torch.float32)
         self.history_: dict[str, list[float]] = {"loss": [], "val_loss": []}

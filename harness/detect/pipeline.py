@@ -91,6 +91,7 @@ class SignalFusionDetector(Detector):
     patience: int
     min_updates: int
     truncation: int | None
+    memory_horizon: int | None
     hidden_size: int
     epochs: int
     batch_size: int

@@ -30,9 +30,9 @@ class TriInfoDetector(SignalFusionDetector):
     * GRUs: ``hidden_size`` (256 in-domain, 32 out-of-distribution), ``epochs`` (at most, with early
       stopping), ``batch_size``, ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction``
       and ``patience`` (early stopping, off by default: ``validation_fraction > 0`` turns it on),
-      ``min_updates`` and ``truncation`` (steps of backpropagation per update; ``None``, the default: whole
-      rollouts),
-      see :mod:`harness.detect.gru`;
+      ``min_updates``, ``truncation`` (steps of backpropagation per update; ``None``, the default: whole
+      rollouts) and ``memory_horizon`` (chrono initialisation of the update gates, memories spread over 2 …
+      40 steps by default; ``None``: torch's), see :mod:`harness.detect.gru`;
     * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
     """
 
@@ -43,7 +43,8 @@ class TriInfoDetector(SignalFusionDetector):
                  state_fields: Sequence[str] = ("state_emb",), unseen_source: str = "error", scaling: str = "robust",
                  clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
-                 validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0, truncation: int | None = None,
+                 validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0,
+                 truncation: int | None = None, memory_horizon: int | None = 40,
                  fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window
@@ -66,6 +67,7 @@ class TriInfoDetector(SignalFusionDetector):
         self.patience = patience
         self.min_updates = min_updates
         self.truncation = truncation
+        self.memory_horizon = memory_horizon
         self.fuse = None if fuse is None else tuple(fuse)
         self.diagnosis_threshold = diagnosis_threshold
         InfoSignals.of(self)  # validates metrics, window and k now

@@ -50,6 +50,7 @@ class ActionScoreDetector(FixedSignalDetector):
                  scaling: str = "robust", clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50,
                  batch_size: int = 16, learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
                  validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0, truncation: int | None = None,
+                 memory_horizon: int | None = None,
                  fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         _, minimum = action_score_function(signal, k)
@@ -104,7 +105,8 @@ class ChunkScoreDetector(FixedSignalDetector):
                  gripper_dims: Sequence[int] = (-1,), scaling: str = "robust", clip: float | None = 5.0,
                  hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
-                 patience: int = 10, min_updates: int = 0, truncation: int | None = None, fuse: Sequence[str] | None = None,
+                 patience: int = 10, min_updates: int = 0, truncation: int | None = None,
+                 memory_horizon: int | None = None, fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         check_chunk_signal(signal)

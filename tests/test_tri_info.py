@@ -8,6 +8,7 @@ import pytest
 import harness
 from harness.data import RolloutSet
 from harness.data.synthetic import make_synthetic_rollouts
+from harness.detect.conformal import progress_of
 from harness.detect.persistence import load_detector, save_detector
 from harness.eval import auc_max_pooled
 from harness.testing import check_detector
@@ -89,24 +90,32 @@ def test_signals_can_be_dropped_at_fusion_time(trained, data):
 
 def test_single_precision_monitor_agrees_with_offline_scores_at_the_benchmarked_size():
     """The monitor's float32 products (GRUs at hidden 256, the VAE of 256-d embeddings) stay within 1e-5 of the
-    float64 offline score at every step, and the alarm steps are the same."""
+    float64 offline score at every step; every step further than that from the alarm bound alarms online as
+    offline (a calibration success that sets the band sits on it, where rounding may tip either way), and the
+    monitor's first alarm is the rule's on its own scores."""
     sizes = dict(length=(70, 90), state_emb_dim=256, action_emb_dim=256)
     train = make_synthetic_rollouts(10, seed=7, **sizes)
     calibration = make_synthetic_rollouts(8, seed=8, failure_rate=0.0, id_prefix="cal", **sizes)
     detector = TriInfoDetector(hidden_size=256, epochs=2, vae_epochs=2).fit(train, seed=0).calibrate(
-        calibration, alpha=0.2)
+        calibration, alpha=0.5)  # a low band, so that some rollouts alarm
     rollouts = RolloutSet([*train, *calibration])
     offline = detector.score(rollouts)
-    worst = 0.0
+    worst, alarming = 0.0, 0
     for rollout, expected in zip(rollouts, offline):
         monitor = detector.monitor(horizon=rollout.length)
         results = [monitor.step(rollout.state_emb[t], rollout.action_emb[t]) for t in range(rollout.length)]
         streamed = np.array([r.score for r in results])
         assert np.array_equal(np.isnan(streamed), np.isnan(expected))
         worst = max(worst, float(np.nanmax(np.abs(streamed - expected))))
+        progress = progress_of(rollout.length)
+        clear = ~(np.abs(expected - detector.cp_.alarm_bound(progress)) <= 1e-5)
+        offline_alarms = detector.cp_.exceeds(expected, progress)
+        assert np.array_equal(detector.cp_.exceeds(streamed, progress)[clear], offline_alarms[clear])
+        alarming += int(offline_alarms.any())
         first = next((t for t, r in enumerate(results) if r.alarm), None)
-        assert first == detector.cp_.alarm_step(expected)
+        assert first == detector.cp_.alarm_step(streamed)
     assert 0 < worst <= 1e-5
+    assert alarming > 0
 
 
 def test_vae_projection_monitor_and_persistence(tmp_path):

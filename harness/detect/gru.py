@@ -16,6 +16,22 @@ Adam, learning rate 1e-3, weight decay 1e-4, and the optimiser steps of 50
 epochs (the paper's) in batches of 16 rollouts, on every training rollout by
 default.
 
+**Memory at initialisation** (``memory_horizon``; ``None`` here, torch's
+initialisation; Tri-Info sets 40): the chrono initialisation of the update
+gate (Tallec & Ollivier, 2018), bias log(u) with u uniform on [1, T − 1], so
+that each unit starts keeping its state over 1 + u steps, spread over 2 … T,
+where torch's biases near 0 give every unit a memory of about two steps. A
+per-step signal whose evidence must be summed over tens of steps then need
+not first learn to hold it. On the four in-domain Panda sources of
+``leaderboards/v2-panda`` (3 split seeds, only the GRUs refitted;
+``leaderboards/v2-panda/floor-study``), T = 40 raised Tri-Info's mean test
+AUC on every source: ACT push 0.606 → 0.713 (training AUC 0.626 → 0.735),
+ACT pull 0.658 → 0.686, scripted push 0.601 → 0.641, scripted pull 0.583 →
+0.584, which puts it above its summary floor's mean on all four (it was
+below on ACT push, −0.058 [−0.128, +0.005]); T = 160, the rollouts' length,
+helped the ACT sources as much but lost 0.02–0.04 on the scripted ones. The
+architecture, loss and schedule stay the paper's.
+
 **Truncated backpropagation** (``truncation``, an option, off by default):
 a batch is run in consecutive parts of ``truncation`` steps, the hidden state
 carried from part to part with its gradient cut, and each part takes one

@@ -183,7 +183,6 @@ def test_truncation_must_be_a_positive_number_of_steps():
         SignalGRU(truncation=0)
 
 
-
 def test_memory_horizon_spreads_the_update_gate_s_memory_over_the_horizon_and_leaves_the_other_gates():
     """Chrono initialisation: each unit's update-gate bias is log(u), u in [1, T − 1], i.e. a memory of
     1 + u steps at a zero input; the reset and candidate gates keep torch's initialisation."""
@@ -205,6 +204,7 @@ def test_memory_horizon_spreads_the_update_gate_s_memory_over_the_horizon_and_le
     assert torch.equal(again.fit(sequences, labels, seed=2).model_.gru.bias_ih_l0, chrono_gru.bias_ih_l0)
     with pytest.raises(ValueError, match="memory_horizon must be"):
         SignalGRU(memory_horizon=1)
+
 
 def test_stepper_equals_batch_and_state_round_trips():
     """The stepper's single-precision products keep it within 1e-6 of the float64 batch (observed: ~1e-9)."""

@@ -36,6 +36,12 @@ def test_tri_info_separates_planted_failures(trained, data):
     assert auc_max_pooled(trained.score(test), test.labels()) >= 0.9
 
 
+def test_tri_info_grus_start_with_memory_by_default_and_others_with_torch_s_initialisation(trained):
+    assert [gru.memory_horizon for gru in trained.grus_.values()] == [40, 40, 40]
+    assert harness.make_detector("tri-info", memory_horizon=None).memory_horizon is None
+    assert harness.make_detector("var").memory_horizon is None and harness.make_detector("oracle").memory_horizon is None
+
+
 def test_diagnosis_names_the_planted_mode(trained, data):
     failures = data[2].failures()
     diagnoses = trained.diagnose(failures)

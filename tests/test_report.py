@@ -372,7 +372,8 @@ def _suite_script(name: str):
 
 
 def test_comparing_a_run_with_itself_gives_a_zero_gap_on_every_protocol_it_ran(run):
-    """benchmarks/suites/compare_runs.py pairs each cell with the other run's of the same protocol and seed."""
+    """benchmarks/suites/compare_runs.py pairs each cell with the other run's of the same protocol and seed, of
+    the same detector or of another one named for the "before" run."""
     table = _suite_script("compare_runs").compare(str(run), str(run), "stac")
     ran = {r.protocol_label for r in load_results(run) if r.ok and r.detector == "stac"}
     assert set(table.index) == ran and len(ran) >= 2
@@ -381,6 +382,11 @@ def test_comparing_a_run_with_itself_gives_a_zero_gap_on_every_protocol_it_ran(r
     assert (table["fit_s before"] == table["fit_s after"]).all() and (table["fit_s after"] >= 0).all()
     with pytest.raises(SystemExit, match="no finished cell of detector 'nothing'"):
         _suite_script("compare_runs").compare(str(run), str(run), "nothing")
+    against = _suite_script("compare_runs").compare(str(run), str(run), "stac", "logreg[h_a]")
+    logreg = {r.protocol_label for r in load_results(run) if r.ok and r.detector == "logreg[h_a]"}
+    assert set(against.index) == ran & logreg and len(against) >= 1
+    assert (against["auc_after"] == table.loc[against.index, "auc_after"]).all()
+    assert (against["auc_before"] != against["auc_after"]).any()
 
 
 def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run, capsys):

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from harness import make_detector
 from harness.data import RolloutStore
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.diagnosis import MODES
@@ -91,6 +92,19 @@ def test_matrix_expands_protocol_x_variant_x_seed(workspace):
     assert labels == {"var[window=10]", "var[window=20]", "stac", "fail-detect"}
 
 
+def test_null_sets_parameters_to_none_in_every_variant(tmp_path):
+    """TOML has no null: ``null`` names the parameters that every cell of the entry builds with None."""
+    torch_init = MATRIX.replace('sweep = { window = [10, 20] }',
+                                'null = ["memory_horizon", "clip"]\nsweep = { window = [10, 20] }')
+    cells = [cell for cell in expand(load_matrix(_write(tmp_path, torch_init))) if cell.detector_id == "var"]
+    assert cells and all(cell.params["memory_horizon"] is None and cell.params["clip"] is None
+                         and cell.params["hidden_size"] == 8 for cell in cells)
+    assert make_detector("var", **cells[0].params).clip is None  # None, not var's default clip of 5
+    assert {cell.params["window"] for cell in cells} == {10, 20}
+    stac = next(cell for cell in expand(load_matrix(_write(tmp_path, torch_init))) if cell.detector_id == "stac")
+    assert "memory_horizon" not in stac.params
+
+
 def test_a_detector_can_be_limited_to_some_protocols(tmp_path):
     limited = MATRIX.replace('id = "stac"', 'id = "stac"\nprotocols = ["a-to-b", "ms-to-pb"]')
     cells = expand(load_matrix(_write(tmp_path, limited)))
@@ -113,6 +127,11 @@ def test_a_detector_can_be_limited_to_some_protocols(tmp_path):
      r"protocols.1.target: unknown episode field\(s\) \['polcy'\] to filter on"),
     (("params = { epochs = 2, hidden_size = 16 }", "params = { epochs = 2, hiden_size = 16 }"),
      r"detector 'fail-detect': unknown parameter\(s\) \['hiden_size'\]; 'fail-detect' takes \[.*'hidden_size'"),
+    (("sweep = { window = [10, 20] }", "null = [\"hidden_size\"]\nsweep = { window = [10, 20] }"),
+     r"detector 'var': \['hidden_size'\] are both fixed in null and set in params"),
+    (("sweep = { window = [10, 20] }", "null = [\"window\"]\nsweep = { window = [10, 20] }"),
+     r"detector 'var': \['window'\] are both fixed in null and swept"),
+    (("id = \"stac\"", "id = \"stac\"\nnull = [\"gama\"]"), r"detector 'stac': unknown parameter\(s\) \['gama'\]"),
     (("sweep = { window = [10, 20] }", "sweep = { windw = [10, 20] }"),
      r"detector 'var\[windw=10\]': unknown parameter\(s\) \['windw'\]"),
     (("sweep = { window = [10, 20] }", "sweep = { window = [10, 1] }"),

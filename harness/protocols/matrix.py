@@ -31,6 +31,7 @@ folds = 3
 [[detectors]]
 id = "var"
 params = { hidden_size = 64 }
+null = ["truncation"]                       # parameters set to None (TOML has no null)
 sweep = { window = [20, 30] }               # one cell per value (per combination of several)
 protocols = ["id-act"]                      # optional: only under these protocols
 ```
@@ -107,6 +108,8 @@ class DetectorConfig(_Strict):
     id: str
     label: str | None = None
     params: dict[str, Any] = Field(default_factory=dict)
+    #: Parameters set to None for every cell (TOML has no null), e.g. ``null = ["memory_horizon"]``.
+    null: list[str] = Field(default_factory=list)
     sweep: dict[str, list[Any]] = Field(default_factory=dict)
     #: Protocol names this detector runs under (default: all of them); ablations and sweeps use a few.
     protocols: list[str] | None = None
@@ -123,9 +126,11 @@ class DetectorConfig(_Strict):
 
     @model_validator(mode="after")
     def _sweep_is_separate(self) -> DetectorConfig:
-        both = sorted(set(self.params) & set(self.sweep))
-        if both:
-            raise ValueError(f"detector {self.id!r}: {both} are both fixed in params and swept")
+        for first, second, names in (("params", "swept", set(self.params) & set(self.sweep)),
+                                     ("null", "set in params", set(self.null) & set(self.params)),
+                                     ("null", "swept", set(self.null) & set(self.sweep))):
+            if names:
+                raise ValueError(f"detector {self.id!r}: {sorted(names)} are both fixed in {first} and {second}")
         empty = [name for name, values in self.sweep.items() if not values]
         if empty:
             raise ValueError(f"detector {self.id!r}: sweep of {empty} has no values")
@@ -162,7 +167,7 @@ class DetectorConfig(_Strict):
             swept = dict(zip(names, values))
             base = self.label or self.id
             label = base + ("[" + ",".join(f"{k}={v}" for k, v in swept.items()) + "]" if swept else "")
-            out.append((label, {**self.params, **swept}))
+            out.append((label, {**self.params, **dict.fromkeys(self.null), **swept}))
         return out
 
 

@@ -29,8 +29,14 @@ AUC on every source: ACT push 0.606 → 0.713 (training AUC 0.626 → 0.735),
 ACT pull 0.658 → 0.686, scripted push 0.601 → 0.641, scripted pull 0.583 →
 0.584, which puts it above its summary floor's mean on all four (it was
 below on ACT push, −0.058 [−0.128, +0.005]); T = 160, the rollouts' length,
-helped the ACT sources as much but lost 0.02–0.04 on the scripted ones. The
-architecture, loss and schedule stay the paper's.
+helped the ACT sources as much but lost 0.02–0.04 on the scripted ones. It
+does not carry over everywhere (``leaderboards/v1/floor-study``, "memory at
+initialisation"): on v1's six 50-step sources T = 40 against torch's
+initialisation is −0.019 to +0.019 (mean +0.000), and on the long-horizon
+scripted sources −0.049 over four seeds on PyBullet 160 (0.743 against 0.792)
+and +0.006 on ManiSkill 90; one split seed's AUC moves by up to 0.17 between
+two initialisations of the same GRUs. The architecture, loss and schedule stay
+the paper's.
 
 **Truncated backpropagation** (``truncation``, an option, off by default):
 a batch is run in consecutive parts of ``truncation`` steps, the hidden state

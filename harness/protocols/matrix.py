@@ -31,7 +31,7 @@ folds = 3
 [[detectors]]
 id = "var"
 params = { hidden_size = 64 }
-null = ["truncation"]                       # parameters set to None (TOML has no null)
+null = ["clip"]                             # parameters set to None (TOML has no null): no clipping
 sweep = { window = [20, 30] }               # one cell per value (per combination of several)
 protocols = ["id-act"]                      # optional: only under these protocols
 ```

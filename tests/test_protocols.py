@@ -96,12 +96,13 @@ def test_null_sets_parameters_to_none_in_every_variant(tmp_path):
     """TOML has no null: ``null`` names the parameters that every cell of the entry builds with None."""
     torch_init = MATRIX.replace('sweep = { window = [10, 20] }',
                                 'null = ["memory_horizon", "clip"]\nsweep = { window = [10, 20] }')
-    cells = [cell for cell in expand(load_matrix(_write(tmp_path, torch_init))) if cell.detector_id == "var"]
+    every = expand(load_matrix(_write(tmp_path, torch_init)))
+    cells = [cell for cell in every if cell.detector_id == "var"]
     assert cells and all(cell.params["memory_horizon"] is None and cell.params["clip"] is None
                          and cell.params["hidden_size"] == 8 for cell in cells)
     assert make_detector("var", **cells[0].params).clip is None  # None, not var's default clip of 5
     assert {cell.params["window"] for cell in cells} == {10, 20}
-    stac = next(cell for cell in expand(load_matrix(_write(tmp_path, torch_init))) if cell.detector_id == "stac")
+    stac = next(cell for cell in every if cell.detector_id == "stac")
     assert "memory_horizon" not in stac.params
 
 

@@ -125,7 +125,7 @@ class DetectorConfig(_Strict):
         return detector_id
 
     @model_validator(mode="after")
-    def _sweep_is_separate(self) -> DetectorConfig:
+    def _fixed_and_swept_are_separate(self) -> DetectorConfig:
         for first, second, names in (("params", "swept", set(self.params) & set(self.sweep)),
                                      ("null", "set in params", set(self.null) & set(self.params)),
                                      ("null", "swept", set(self.null) & set(self.sweep))):

@@ -206,6 +206,28 @@ def test_memory_horizon_spreads_the_update_gate_s_memory_over_the_horizon_and_le
         SignalGRU(memory_horizon=1)
 
 
+def test_fan_in_input_init_rescales_torch_s_input_weights_to_the_input_s_fan_in_and_leaves_the_rest():
+    """``input_init="fan_in"``: the input-to-gate weights are torch's draws rescaled from U(±1/√hidden) to
+    U(±√(3 / input_dim)) (variance 1 / input_dim); recurrent weights and biases stay torch's."""
+    import torch
+
+    sequences, labels = _sequences(12)
+    size = 64
+    grus = {init: SignalGRU(hidden_size=size, epochs=1, learning_rate=1e-12, input_init=init).fit(
+        sequences, labels, seed=2).model_.gru for init in ("torch", "fan_in")}
+    plain, fan_in = grus["torch"], grus["fan_in"]
+    assert torch.allclose(fan_in.weight_ih_l0, plain.weight_ih_l0 * np.sqrt(3.0 * size), atol=1e-6)
+    assert float(fan_in.weight_ih_l0.abs().max()) <= np.sqrt(3.0) + 1e-6
+    assert float(fan_in.weight_ih_l0.std()) == pytest.approx(1.0, abs=0.1)
+    for name in ("weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
+        assert torch.allclose(getattr(fan_in, name), getattr(plain, name), atol=1e-9)
+    wide = [np.stack([s, -s, 0.5 * s], axis=1) for s in sequences]
+    three = SignalGRU(hidden_size=size, epochs=1, learning_rate=1e-12, input_init="fan_in").fit(wide, labels)
+    assert float(three.model_.gru.weight_ih_l0.std()) == pytest.approx(1.0 / np.sqrt(3.0), abs=0.06)
+    with pytest.raises(ValueError, match="input_init must be one of"):
+        SignalGRU(input_init="xavier")
+
+
 def test_stepper_equals_batch_and_state_round_trips():
     """The stepper's single-precision products keep it within 1e-6 of the float64 batch (observed: ~1e-9)."""
     sequences, labels = _sequences(12)

@@ -42,6 +42,16 @@ def test_tri_info_grus_start_with_memory_by_default_and_others_with_torch_s_init
     assert harness.make_detector("var").memory_horizon is None and harness.make_detector("oracle").memory_horizon is None
 
 
+def test_tri_info_keeps_torch_s_input_weights_by_default_and_passes_fan_in_to_its_grus(trained, data):
+    assert [gru.input_init for gru in trained.grus_.values()] == ["torch"] * 3
+    fan_in = TriInfoDetector(projection="pca", hidden_size=16, epochs=1, learning_rate=1e-12,
+                             input_init="fan_in").fit(data[0], seed=0)
+    assert all(gru.input_init == "fan_in" for gru in fan_in.grus_.values())
+    torch_bound = 1.0 / np.sqrt(16)  # torch's U(±1/√hidden); fan-in's is √3 for a 1-d signal
+    assert min(float(gru.model_.gru.weight_ih_l0.abs().max()) for gru in fan_in.grus_.values()) > 2 * torch_bound
+    assert all(harness.make_detector(name).input_init == "torch" for name in ("var", "oracle", "gru-stac"))
+
+
 def test_diagnosis_names_the_planted_mode(trained, data):
     failures = data[2].failures()
     diagnoses = trained.diagnose(failures)

@@ -38,6 +38,29 @@ and +0.006 on ManiSkill 90; one split seed's AUC moves by up to 0.17 between
 two initialisations of the same GRUs. The architecture, loss and schedule stay
 the paper's.
 
+**Input weights at initialisation** (``input_init``, an option; ``"torch"``, the
+default everywhere): torch draws a GRU's input-to-gate weights U(±1/√hidden),
+so at hidden 256 a 1-d signal reaches each unit through weights of at most
+0.06 and a unit-scaled input moves its gates by a few hundredths; the GRU must
+first grow those weights, and at the few hundred updates of a small training
+set it ends near the base-rate loss. ``"fan_in"`` rescales the same draws to
+U(±√(3 / input_dim)), variance 1 / input_dim (LeCun's rule), so an input moves
+each gate's pre-activation by about one. Measured with
+``benchmarks/suites/floor_study.py`` (only the GRUs refitted on the same
+signals; ``leaderboards/v1/floor-study``, "input weights"), mean test AUC,
+torch → fan-in: v1 diffusion ManiSkill 0.520 → 0.689 and PyBullet 0.550 →
+0.649 (every seed +0.08 to +0.19), act PyBullet 0.574 → 0.604, act ManiSkill
+0.545 → 0.544, scripted-noisy 0.695 → 0.706 and 0.659 → 0.673; the long-horizon
+scripted PyBullet 160 0.720 → 0.745 and ManiSkill 90 0.719 → 0.742; Panda ACT
+push 0.706 → 0.766 and pull 0.658 → 0.671. It fits much more (training AUC
++0.07 to +0.36), which overfits where the signal is weak: on the Panda
+scripted-noisy push and pull sources 0.665 → 0.582 and 0.570 → 0.474 (training
+AUC 0.93 and 0.99; early stopping recovers only part of it), below their
+floors; and on the synthetic planted failures of ``tests/test_tri_info.py``
+each signal's GRU scores as before but the mean fusion falls from 0.919 to
+0.794, the fan-in GRUs' confident scores on the weak H(A) drowning the strong
+I(S,S';A) (weight decay 1e-3 with fan-in: 0.901). So it is not a default.
+
 **Truncated backpropagation** (``truncation``, an option, off by default):
 a batch is run in consecutive parts of ``truncation`` steps, the hidden state
 carried from part to part with its gradient cut, and each part takes one
@@ -186,6 +209,22 @@ def _per_step_loss(logits: Any, target: Any, mask: Any) -> Any:
     return per_rollout[counts > 0].mean()
 
 
+#: ``SignalGRU(input_init=)``: torch's input weights, or weights scaled by the input's fan-in.
+INPUT_INITS = ("torch", "fan_in")
+
+
+def _fan_in_input_weights(gru: Any) -> None:
+    """Input-to-gate weights scaled by the input's fan-in (LeCun's rule, variance 1 / input_dim): torch's
+    draws U(±1/√hidden) rescaled to U(±√(3 / input_dim)), so no random number is drawn and the other weights
+    are torch's. torch scales a GRU's input weights by its hidden size, so a 1-d signal reaches each unit of a
+    256-unit GRU through weights of at most 0.06 and moves its gates by a few hundredths per unit of input;
+    under the fan-in rule a unit-scaled input moves each gate's pre-activation by about one."""
+    import torch
+
+    with torch.no_grad():
+        gru.weight_ih_l0.mul_(math.sqrt(3.0 / gru.input_size) * math.sqrt(gru.hidden_size))
+
+
 def _chrono_update_gate(gru: Any, horizon: int) -> None:
     """Chrono initialisation (Tallec & Ollivier, 2018) of a one-layer GRU's update gate: bias log(u), u uniform
     on [1, horizon − 1] (drawn from torch's global generator), so that at a zero input each unit keeps its
@@ -209,7 +248,7 @@ class SignalGRU:
     def __init__(self, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
                  patience: int = 10, min_updates: int = 0, truncation: int | None = None,
-                 memory_horizon: int | None = None) -> None:
+                 memory_horizon: int | None = None, input_init: str = "torch") -> None:
         self.hidden_size = hidden_size
         self.epochs = epochs
         self.batch_size = batch_size
@@ -221,15 +260,19 @@ class SignalGRU:
         self.min_updates = min_updates
         self.truncation = truncation
         self.memory_horizon = memory_horizon
+        self.input_init = input_init
         if truncation is not None and truncation < 1:
             raise ValueError(f"truncation must be a number of steps >= 1 or None (whole sequences), got {truncation}")
         if memory_horizon is not None and memory_horizon < 2:
             raise ValueError(f"memory_horizon must be a number of steps >= 2 or None (torch's initialisation), "
                              f"got {memory_horizon}")
+        if input_init not in INPUT_INITS:
+            raise ValueError(f"input_init must be one of {INPUT_INITS}, got {input_init!r}")
 
     #: The hyperparameters, in ``__init__`` order.
     PARAMS = ("hidden_size", "epochs", "batch_size", "learning_rate", "weight_decay", "dropout",
-              "validation_fraction", "patience", "min_updates", "truncation", "memory_horizon")
+              "validation_fraction", "patience", "min_updates", "truncation", "memory_horizon",
+              "input_init")
 
     @classmethod
     def like(cls, owner: Any) -> SignalGRU:
@@ -264,6 +307,8 @@ class SignalGRU:
             self.model_ = _module(self.input_dim_, self.hidden_size, self.dropout)
             if self.memory_horizon is not None:
                 _chrono_update_gate(self.model_.gru, self.memory_horizon)
+            if self.input_init == "fan_in":
+                _fan_in_input_weights(self.model_.gru)
         optimizer = torch.optim.Adam(self.model_.parameters(), lr=self.learning_rate, weight_decay=self.weight_decay)
         target = torch.as_tensor(labels, dtype=torch.float32)
         self.history_: dict[str, list[float]] = {"loss": [], "val_loss": []}

@@ -80,8 +80,9 @@ class SignalFusionDetector(Detector):
     GRU hyperparameters are the subclass's ``__init__`` keywords
     ``hidden_size``, ``epochs``, ``batch_size``, ``learning_rate``,
     ``weight_decay``, ``dropout``, ``validation_fraction`` and ``patience``
-    (early stopping), ``min_updates`` and ``truncation`` (steps per truncated
-    backpropagation update; see :class:`~harness.detect.gru.SignalGRU`); ``scaling`` and ``clip`` configure the
+    (early stopping), ``min_updates``, ``truncation`` (steps per truncated
+    backpropagation update), ``memory_horizon`` and ``input_init`` (the GRU's initialisation; see
+    :class:`~harness.detect.gru.SignalGRU`); ``scaling`` and ``clip`` configure the
     :class:`~harness.info.MetricScaler`; ``fuse`` picks the signals to fuse
     (default: all), and can change after fitting with :meth:`with_fusion`.
     """
@@ -92,6 +93,7 @@ class SignalFusionDetector(Detector):
     min_updates: int
     truncation: int | None
     memory_horizon: int | None
+    input_init: str
     hidden_size: int
     epochs: int
     batch_size: int

@@ -31,8 +31,9 @@ class TriInfoDetector(SignalFusionDetector):
       stopping), ``batch_size``, ``learning_rate``, ``weight_decay``, ``dropout``, ``validation_fraction``
       and ``patience`` (early stopping, off by default: ``validation_fraction > 0`` turns it on),
       ``min_updates``, ``truncation`` (steps of backpropagation per update; ``None``, the default: whole
-      rollouts) and ``memory_horizon`` (chrono initialisation of the update gates, memories spread over 2 …
-      40 steps by default; ``None``: torch's), see :mod:`harness.detect.gru`;
+      rollouts), ``memory_horizon`` (chrono initialisation of the update gates, memories spread over 2 …
+      40 steps by default; ``None``: torch's) and ``input_init`` (``"torch"``, the default: torch's input
+      weights, U(±1/√hidden); ``"fan_in"``: variance 1 / input_dim, a measured option), see :mod:`harness.detect.gru`;
     * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
     """
 
@@ -44,7 +45,7 @@ class TriInfoDetector(SignalFusionDetector):
                  clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50, batch_size: int = 16,
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
                  validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0,
-                 truncation: int | None = None, memory_horizon: int | None = 40,
+                 truncation: int | None = None, memory_horizon: int | None = 40, input_init: str = "torch",
                  fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window
@@ -68,6 +69,7 @@ class TriInfoDetector(SignalFusionDetector):
         self.min_updates = min_updates
         self.truncation = truncation
         self.memory_horizon = memory_horizon
+        self.input_init = input_init
         self.fuse = None if fuse is None else tuple(fuse)
         self.diagnosis_threshold = diagnosis_threshold
         InfoSignals.of(self)  # validates metrics, window and k now

@@ -42,7 +42,8 @@ class OracleDetector(Detector):
     def __init__(self, hidden_size: int = 64, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
                  patience: int = 10, min_updates: int = 0, truncation: int | None = None,
-                 memory_horizon: int | None = None, scaling: str = "robust", clip: float | None = 5.0) -> None:
+                 memory_horizon: int | None = None, input_init: str = "torch", scaling: str = "robust",
+                 clip: float | None = 5.0) -> None:
         for name, value in dict(locals()).items():
             if name != "self":
                 setattr(self, name, value)

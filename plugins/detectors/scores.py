@@ -41,7 +41,8 @@ class ActionScoreDetector(FixedSignalDetector):
     """One action-continuity score (``signal``: var, knn, cos or grad) over a window of ``window`` steps.
 
     ``k`` is the neighbour count of ``knn``; ``warmup`` as for Tri-Info (``"full"``: scored from the first
-    full window, t = W − 1). Scaling and GRU parameters as in :class:`~plugins.detectors.info.TriInfoDetector`.
+    full window, t = W − 1). Scaling and GRU parameters as in :class:`~plugins.detectors.info.TriInfoDetector`,
+    except that the GRUs keep torch's initialisation of the update gate (``memory_horizon=None``).
     """
 
     requires = ("action_emb",)
@@ -50,7 +51,7 @@ class ActionScoreDetector(FixedSignalDetector):
                  scaling: str = "robust", clip: float | None = 5.0, hidden_size: int = 256, epochs: int = 50,
                  batch_size: int = 16, learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
                  validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0, truncation: int | None = None,
-                 memory_horizon: int | None = None,
+                 memory_horizon: int | None = None, input_init: str = "torch",
                  fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         _, minimum = action_score_function(signal, k)
@@ -106,7 +107,7 @@ class ChunkScoreDetector(FixedSignalDetector):
                  hidden_size: int = 256, epochs: int = 50, batch_size: int = 16, learning_rate: float = 1e-3,
                  weight_decay: float = 1e-4, dropout: float = 0.1, validation_fraction: float = 0.0,
                  patience: int = 10, min_updates: int = 0, truncation: int | None = None,
-                 memory_horizon: int | None = None, fuse: Sequence[str] | None = None,
+                 memory_horizon: int | None = None, input_init: str = "torch", fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self._set_params(locals())
         check_chunk_signal(signal)

@@ -41,25 +41,14 @@ the paper's.
 **Input weights at initialisation** (``input_init``, an option; ``"torch"``, the
 default everywhere): torch draws a GRU's input-to-gate weights U(±1/√hidden),
 so at hidden 256 a 1-d signal reaches each unit through weights of at most
-0.06 and a unit-scaled input moves its gates by a few hundredths; the GRU must
-first grow those weights, and at the few hundred updates of a small training
-set it ends near the base-rate loss. ``"fan_in"`` rescales the same draws to
-U(±√(3 / input_dim)), variance 1 / input_dim (LeCun's rule), so an input moves
-each gate's pre-activation by about one. Measured with
-``benchmarks/suites/floor_study.py`` (only the GRUs refitted on the same
-signals; ``leaderboards/v1/floor-study``, "input weights"), mean test AUC,
-torch → fan-in: v1 diffusion ManiSkill 0.520 → 0.689 and PyBullet 0.550 →
-0.649 (every seed +0.08 to +0.19), act PyBullet 0.574 → 0.604, act ManiSkill
-0.545 → 0.544, scripted-noisy 0.695 → 0.706 and 0.659 → 0.673; the long-horizon
-scripted PyBullet 160 0.720 → 0.745 and ManiSkill 90 0.719 → 0.742; Panda ACT
-push 0.706 → 0.766 and pull 0.658 → 0.671. It fits much more (training AUC
-+0.07 to +0.36), which overfits where the signal is weak: on the Panda
-scripted-noisy push and pull sources 0.665 → 0.582 and 0.570 → 0.474 (training
-AUC 0.93 and 0.99; early stopping recovers only part of it), below their
-floors; and on the synthetic planted failures of ``tests/test_tri_info.py``
-each signal's GRU scores as before but the mean fusion falls from 0.919 to
-0.794, the fan-in GRUs' confident scores on the weak H(A) drowning the strong
-I(S,S';A) (weight decay 1e-3 with fan-in: 0.901). So it is not a default.
+0.06 and a unit-scaled input moves its gates by a few hundredths.
+``"fan_in"`` rescales the same draws to U(±√(3 / input_dim)), variance
+1 / input_dim (LeCun's rule). On the floor study's sources
+(``leaderboards/v1/floor-study``, "input weights") it makes the GRUs fit their
+training splits and lifts tri-info on nine of twelve (v1 Diffusion ManiSkill
+0.520 → 0.689), but overfits the two Panda scripted-noisy sources (0.665 →
+0.582, 0.570 → 0.474) and loses the mean fusion on the synthetic planted
+failures of ``tests/test_tri_info.py`` (0.919 → 0.794), so it is not a default.
 
 **Truncated backpropagation** (``truncation``, an option, off by default):
 a batch is run in consecutive parts of ``truncation`` steps, the hidden state
@@ -215,10 +204,8 @@ INPUT_INITS = ("torch", "fan_in")
 
 def _fan_in_input_weights(gru: Any) -> None:
     """Input-to-gate weights scaled by the input's fan-in (LeCun's rule, variance 1 / input_dim): torch's
-    draws U(±1/√hidden) rescaled to U(±√(3 / input_dim)), so no random number is drawn and the other weights
-    are torch's. torch scales a GRU's input weights by its hidden size, so a 1-d signal reaches each unit of a
-    256-unit GRU through weights of at most 0.06 and moves its gates by a few hundredths per unit of input;
-    under the fan-in rule a unit-scaled input moves each gate's pre-activation by about one."""
+    draws U(±1/√hidden) rescaled to U(±√(3 / input_dim)), so no random number is drawn (the chrono draws stay
+    the same) and the other weights are torch's; why, in the module docstring."""
     import torch
 
     with torch.no_grad():

@@ -8,7 +8,7 @@ For every in-domain protocol of the matrix and every seed it makes the cell's sp
 calibration successes as the runner), fits ``tri-info-summary`` and ``tri-info`` at their defaults, then refits
 only tri-info's GRUs under each ``--variant`` (``label: key=value,key=value``, tri-info parameters) on the same
 normalised signals, so that a variant differs from the default in its GRU training and nothing else, and scores
-the default's GRUs one signal at a time (``default, <signal> alone``: the fusion of that GRU only). It prints,
+each row's GRUs one signal at a time (``<label>, <signal> alone``: the fusion of that GRU only). It prints,
 per protocol and detector, the test AUC (max-pooled) per seed, its mean, the paired gap to the floor with its
 95% interval (harness.eval.paired_auc_gap, the report's own), and the GRUs' mean final training loss and
 training AUC (an underfitted GRU ends at the base-rate loss with a training AUC near 0.5). ``--out`` also
@@ -20,13 +20,14 @@ from __future__ import annotations
 import argparse
 import copy
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from harness import make_detector
-from harness.data import RolloutStore
+from harness.data import RolloutSet, RolloutStore
 from harness.detect.conformal import minimum_size
 from harness.eval import auc_max_pooled
 from harness.eval.metrics import max_pooled, paired_auc_gap
@@ -73,45 +74,53 @@ def training_fit(detector: Any, train: Any) -> tuple[float, float]:
     return float(np.mean(losses)), auc_max_pooled(detector.score(train), train.labels())
 
 
-def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str, Any]]],
-          names: list[str] | None = None) -> pd.DataFrame:
+def in_domain_splits(matrix_path: str, seeds: list[int],
+                     names: list[str] | None = None) -> Iterator[tuple[str, int, RolloutSet, RolloutSet]]:
+    """``(protocol name, seed, train, test)`` for every in-domain protocol of the matrix (or those ``names``)
+    and seed: the cell's own split, with the runner's top-up of calibration successes, loaded."""
     matrix = load_matrix(matrix_path)
     chosen = [p for p in matrix.protocols if p.kind == "in-domain" and (not names or p.name in names)]
     if names and len(chosen) < len(names):
         missing = sorted(set(names) - {p.name for p in chosen})
         raise SystemExit(f"no in-domain protocol named {missing} in {matrix_path}")
-    rows = []
     for config in chosen:
         rollouts = RolloutStore(matrix.store_path(config.store)).read()
         protocol = config.protocol()
         for seed in seeds:
             split = protocol.split(rollouts, seed, min_calibration_successes=minimum_size(min(matrix.alphas),
                                                                                          HEADLINE_METHOD))
-            train, test, labels = split.train.load(), split.test.load(), split.test.labels()
+            yield config.name, seed, split.train.load(), split.test.load()
+
+
+def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str, Any]]],
+          names: list[str] | None = None) -> pd.DataFrame:
+    rows = []
+    for protocol, seed, train, test in in_domain_splits(matrix_path, seeds, names):
+        labels = test.labels()
+        started = time.perf_counter()
+        floor = make_detector(FLOOR).fit(train, seed=seed)
+        rows.append(study_row(protocol, seed, FLOOR, floor.score(test), labels,
+                            fit_s=time.perf_counter() - started))
+        print(f"{protocol} seed {seed} {FLOOR}: AUC {rows[-1]['auc']:.3f}", flush=True)
+        default: Any = None
+        for label, params in [(DEFAULT, {})] + variants:
             started = time.perf_counter()
-            floor = make_detector(FLOOR).fit(train, seed=seed)
-            rows.append(_scored(config.name, seed, FLOOR, floor.score(test), labels,
-                                fit_s=time.perf_counter() - started))
-            print(f"{config.name} seed {seed} {FLOOR}: AUC {rows[-1]['auc']:.3f}", flush=True)
-            default: Any = None
-            for label, params in [(DEFAULT, {})] + variants:
-                started = time.perf_counter()
-                if default is None:
-                    model = default = make_detector(DETECTOR).fit(train, seed=seed)
-                else:
-                    model = with_grus_refit(default, params, train, seed)
-                fit_s = time.perf_counter() - started
-                loss, train_auc = training_fit(model, train)
-                rows.append(_scored(config.name, seed, label, model.score(test), labels, train_loss=loss,
-                                    train_auc=train_auc, fit_s=fit_s))
-                print(f"{config.name} seed {seed} {label}: AUC {rows[-1]['auc']:.3f}, fit {fit_s:.0f} s", flush=True)
-            for signal in default.signal_names:  # one GRU of the default alone: is the fusion losing a signal?
-                rows.append(_scored(config.name, seed, f"{DEFAULT}, {signal} alone",
-                                    default.with_fusion([signal]).score(test), labels))
+            if default is None:
+                model = default = make_detector(DETECTOR).fit(train, seed=seed)
+            else:
+                model = with_grus_refit(default, params, train, seed)
+            fit_s = time.perf_counter() - started
+            loss, train_auc = training_fit(model, train)
+            rows.append(study_row(protocol, seed, label, model.score(test), labels, train_loss=loss,
+                                train_auc=train_auc, fit_s=fit_s))
+            print(f"{protocol} seed {seed} {label}: AUC {rows[-1]['auc']:.3f}, fit {fit_s:.0f} s", flush=True)
+            for signal in model.signal_names:  # one GRU alone: is the fusion losing a signal?
+                rows.append(study_row(protocol, seed, f"{label}, {signal} alone",
+                                    model.with_fusion([signal]).score(test), labels))
     return pd.DataFrame(rows)
 
 
-def _scored(protocol: str, seed: int, detector: str, scores: list[np.ndarray], labels: np.ndarray,
+def study_row(protocol: str, seed: int, detector: str, scores: list[np.ndarray], labels: np.ndarray,
             **extra: float) -> dict[str, Any]:
     """One study row: the test AUC, the max-pooled scores and labels (for the paired gap) and ``extra``."""
     return {"protocol": protocol, "seed": seed, "detector": detector, "auc": auc_max_pooled(scores, labels),
@@ -129,7 +138,7 @@ def summarise(rows: pd.DataFrame) -> pd.DataFrame:
                     "gap to floor": gap.gap, "gap 95%": f"[{gap.low:+.3f}, {gap.high:+.3f}]",
                     "train loss": group.get("train_loss", pd.Series(dtype=float)).mean(),
                     "train auc": group.get("train_auc", pd.Series(dtype=float)).mean(),
-                    "fit s": group.fit_s.mean()})
+                    "fit s": group.get("fit_s", pd.Series(dtype=float)).mean()})
     return pd.DataFrame(out)
 
 

@@ -100,7 +100,7 @@ def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str
         started = time.perf_counter()
         floor = make_detector(FLOOR).fit(train, seed=seed)
         rows.append(study_row(protocol, seed, FLOOR, floor.score(test), labels,
-                            fit_s=time.perf_counter() - started))
+                              fit_s=time.perf_counter() - started))
         print(f"{protocol} seed {seed} {FLOOR}: AUC {rows[-1]['auc']:.3f}", flush=True)
         default: Any = None
         for label, params in [(DEFAULT, {})] + variants:
@@ -112,16 +112,16 @@ def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str
             fit_s = time.perf_counter() - started
             loss, train_auc = training_fit(model, train)
             rows.append(study_row(protocol, seed, label, model.score(test), labels, train_loss=loss,
-                                train_auc=train_auc, fit_s=fit_s))
+                                  train_auc=train_auc, fit_s=fit_s))
             print(f"{protocol} seed {seed} {label}: AUC {rows[-1]['auc']:.3f}, fit {fit_s:.0f} s", flush=True)
             for signal in model.signal_names:  # one GRU alone: is the fusion losing a signal?
                 rows.append(study_row(protocol, seed, f"{label}, {signal} alone",
-                                    model.with_fusion([signal]).score(test), labels))
+                                      model.with_fusion([signal]).score(test), labels))
     return pd.DataFrame(rows)
 
 
 def study_row(protocol: str, seed: int, detector: str, scores: list[np.ndarray], labels: np.ndarray,
-            **extra: float) -> dict[str, Any]:
+              **extra: float) -> dict[str, Any]:
     """One study row: the test AUC, the max-pooled scores and labels (for the paired gap) and ``extra``."""
     return {"protocol": protocol, "seed": seed, "detector": detector, "auc": auc_max_pooled(scores, labels),
             "scores": max_pooled(scores), "labels": labels, **extra}

@@ -16,7 +16,9 @@ time, late fusion with joint fitting. This study separates the two on the same s
 * ``tri-info`` at its defaults and ``tri-info, <signal> alone`` (one of its GRUs);
 * ``joint GRU`` and ``joint GRU fan-in``: one :class:`~harness.detect.gru.SignalGRU` with tri-info's
   hyperparameters reading the three scaled signals together (input dimension 3), with torch's and with
-  fan-in input weights (``input_init``). Outside the paper, which trains one GRU per signal.
+  fan-in input weights (``input_init``). Outside the paper, which trains one GRU per signal;
+* ``late + joint GRU fan-in``: the mean of tri-info's three probabilities and the fan-in joint GRU's, late
+  fusion with the joint GRU as a fourth member.
 
 It prints the summary table of ``floor_study.py`` (each row's paired gap to the floor with its 95% interval);
 ``--out`` writes the per-seed rows as CSV.
@@ -67,9 +69,11 @@ def study(matrix_path: str, seeds: list[int], names: list[str] | None = None) ->
         for signal in detector.signal_names:
             rows.append(study_row(protocol, seed, f"tri-info, {signal} alone",
                                   detector.with_fusion([signal]).score(test), labels))
-        for label, init in (("joint GRU", "torch"), ("joint GRU fan-in", "fan_in")):
-            gru = joint_gru(detector, z_train, train_labels, seed, input_init=init)
-            rows.append(study_row(protocol, seed, label, gru.predict_proba(z_test), labels))
+        joint = {label: joint_gru(detector, z_train, train_labels, seed, input_init=init).predict_proba(z_test)
+                 for label, init in (("joint GRU", "torch"), ("joint GRU fan-in", "fan_in"))}
+        rows.extend(study_row(protocol, seed, label, probabilities, labels) for label, probabilities in joint.items())
+        members = [np.column_stack([p, j]) for p, j in zip(detector.probabilities(test), joint["joint GRU fan-in"])]
+        rows.append(study_row(protocol, seed, "late + joint GRU fan-in", [m.mean(axis=1) for m in members], labels))
         print(f"{protocol} seed {seed}: " + ", ".join(f"{r['detector']} {r['auc']:.3f}" for r in rows
                                                      if r["protocol"] == protocol and r["seed"] == seed), flush=True)
     return pd.DataFrame(rows)

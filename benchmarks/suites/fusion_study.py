@@ -52,6 +52,7 @@ def joint_gru(detector: Any, train: list[np.ndarray], labels: np.ndarray, seed: 
 
 
 def study(matrix_path: str, seeds: list[int], names: list[str] | None = None) -> pd.DataFrame:
+    """One row per split and model of the module docstring: its test AUC, max-pooled scores and labels."""
     rows = []
     for protocol, seed, train, test in in_domain_splits(matrix_path, seeds, names):
         labels, train_labels = test.labels(), train.labels()

@@ -111,13 +111,21 @@ def study(matrix_path: str, seeds: list[int], variants: list[tuple[str, dict[str
                 model = with_grus_refit(default, params, train, seed)
             fit_s = time.perf_counter() - started
             loss, train_auc = training_fit(model, train)
-            rows.append(study_row(protocol, seed, label, model.score(test), labels, train_loss=loss,
+            probabilities = model.probabilities(test)
+            rows.append(study_row(protocol, seed, label, fused(model, probabilities), labels, train_loss=loss,
                                   train_auc=train_auc, fit_s=fit_s))
             print(f"{protocol} seed {seed} {label}: AUC {rows[-1]['auc']:.3f}, fit {fit_s:.0f} s", flush=True)
             for signal in model.signal_names:  # one GRU alone: is the fusion losing a signal?
                 rows.append(study_row(protocol, seed, f"{label}, {signal} alone",
-                                      model.with_fusion([signal]).score(test), labels))
+                                      fused(model, probabilities, [signal]), labels))
     return pd.DataFrame(rows)
+
+
+def fused(detector: Any, probabilities: list[np.ndarray], signals: list[str] | None = None) -> list[np.ndarray]:
+    """The fitted ``detector``'s scores from its per-signal ``probabilities`` (:meth:`probabilities`), fusing
+    ``signals`` (default: its own ``fuse``), as ``detector.with_fusion(signals).score`` gives them, without
+    recomputing the signals and GRUs for every subset."""
+    return [detector.fusion_.fuse(p, signals or detector.fuse)[1] for p in probabilities]
 
 
 def study_row(protocol: str, seed: int, detector: str, scores: list[np.ndarray], labels: np.ndarray,

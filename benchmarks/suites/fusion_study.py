@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from floor_study import FLOOR, in_domain_splits, study_row, summarise
+from floor_study import FLOOR, fused, in_domain_splits, study_row, summarise
 
 from harness import make_detector
 from harness.detect.gru import SignalGRU
@@ -66,14 +66,15 @@ def study(matrix_path: str, seeds: list[int], names: list[str] | None = None) ->
             rows.append(study_row(protocol, seed, f"floor, {signal} alone", alone[-1], labels))
         rows.append(study_row(protocol, seed, "late floor", [np.mean(np.stack(p, axis=1), axis=1)
                                                                for p in zip(*alone)], labels))
-        rows.append(study_row(protocol, seed, "tri-info", detector.score(test), labels))
+        probabilities = detector.probabilities(test)
+        rows.append(study_row(protocol, seed, "tri-info", fused(detector, probabilities), labels))
         for signal in detector.signal_names:
             rows.append(study_row(protocol, seed, f"tri-info, {signal} alone",
-                                  detector.with_fusion([signal]).score(test), labels))
+                                  fused(detector, probabilities, [signal]), labels))
         joint = {label: joint_gru(detector, z_train, train_labels, seed, input_init=init).predict_proba(z_test)
                  for label, init in (("joint GRU", "torch"), ("joint GRU fan-in", "fan_in"))}
         rows.extend(study_row(protocol, seed, label, probabilities, labels) for label, probabilities in joint.items())
-        members = [np.column_stack([p, j]) for p, j in zip(detector.probabilities(test), joint["joint GRU fan-in"])]
+        members = [np.column_stack([p, j]) for p, j in zip(probabilities, joint["joint GRU fan-in"])]
         rows.append(study_row(protocol, seed, "late + joint GRU fan-in", [m.mean(axis=1) for m in members], labels))
         print(f"{protocol} seed {seed}: " + ", ".join(f"{r['detector']} {r['auc']:.3f}" for r in rows
                                                      if r["protocol"] == protocol and r["seed"] == seed), flush=True)

@@ -176,6 +176,10 @@ def test_bad_parameters_fail_at_construction():
         TriInfoDetector(warmup="half")
     with pytest.raises(ValueError, match="scaling must be one of"):
         LogRegDetector(scaling="minmax")
+    with pytest.raises(ValueError, match="fusion must be one of"):
+        TriInfoDetector(fusion="stacked")
+    with pytest.raises(ValueError, match=r"selection_fraction must lie in \(0, 1\)"):
+        TriInfoDetector(fusion="select", selection_fraction=0.0)
 
 
 @pytest.mark.parametrize("detector", [
@@ -184,7 +188,9 @@ def test_bad_parameters_fail_at_construction():
     LogRegDetector(vae_epochs=3),
     LogRegDetector(vae_epochs=3, summary=True),
     TriInfoDetector(hidden_size=16, epochs=3, vae_epochs=3, warmup="grow", scaling="standard", clip=None),
-], ids=["tri-info-small", "info-single-pca", "logreg", "tri-info-summary", "tri-info-v1-pipeline"])
+    TriInfoDetector(projection="pca", hidden_size=16, epochs=3, fusion="select"),
+], ids=["tri-info-small", "info-single-pca", "logreg", "tri-info-summary", "tri-info-v1-pipeline",
+        "tri-info-select"])
 def test_variants_conform(detector):
     passed = check_detector(detector)
     if isinstance(detector, TriInfoDetector):  # the GRU pipeline: signals, streaming, persistence (+ diagnosis)

@@ -186,6 +186,23 @@ def padded_batch(sequences: list[np.ndarray], dtype: Any) -> tuple[Any, Any]:
     return torch.as_tensor(batch, dtype=dtype), torch.as_tensor(mask, dtype=dtype)
 
 
+def stratified_split(labels: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(kept rows, held-out rows) of rollouts with trajectory ``labels``: ``fraction`` of each class held out
+    (rounded), drawn with ``seed``; none held out when ``fraction <= 0``. Early stopping's validation split,
+    and the held-out rollouts on which a detector chooses its fusion."""
+    labels = np.asarray(labels, dtype=np.float64)
+    rows = np.arange(len(labels))
+    if fraction <= 0:
+        return rows, rows[:0]
+    rng = np.random.default_rng(seed)
+    held = []
+    for value in (0.0, 1.0):
+        members = rng.permutation(rows[labels == value])
+        held.extend(members[:int(round(fraction * len(members)))])
+    held = np.sort(np.array(held, dtype=int))
+    return np.setdiff1d(rows, held), held
+
+
 def _per_step_loss(logits: Any, target: Any, mask: Any) -> Any:
     """The paper's loss on a batch: per-step BCE against each rollout's label, averaged over each rollout's scored
     (``mask``) steps, then over the rollouts that have any."""
@@ -287,7 +304,7 @@ class SignalGRU:
             raise ValueError("no sequence has a scored (non-NaN) step; episodes may be shorter than the window")
         sequences, labels = [sequences[i] for i in scored], labels[scored]
         generator = torch.Generator().manual_seed(seed)
-        train_rows, val_rows = self._split(labels, seed)
+        train_rows, val_rows = stratified_split(labels, self.validation_fraction, seed)
         self.input_dim_ = sequences[0].shape[1]
         with _GLOBAL_SEED:  # torch initialises the weights from its global generator
             torch.manual_seed(seed)
@@ -369,17 +386,6 @@ class SignalGRU:
         """
         return max(self.epochs * math.ceil(n_train / self.batch_size), self.min_updates)
 
-    def _split(self, labels: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        rows = np.arange(len(labels))
-        if self.validation_fraction <= 0:
-            return rows, rows[:0]
-        rng = np.random.default_rng(seed)
-        val = []
-        for value in (0.0, 1.0):
-            members = rng.permutation(rows[labels == value])
-            val.extend(members[:int(round(self.validation_fraction * len(members)))])
-        val = np.sort(np.array(val, dtype=int))
-        return np.setdiff1d(rows, val), val
 
     def _inference_model(self) -> Any:
         import copy
@@ -472,7 +478,11 @@ def fit_independent(grus: Sequence[SignalGRU], sequences: Sequence[Sequence[np.n
 
 
 class StackedGRUStepper:
-    """Steps several fitted SignalGRUs (same hidden size, input dimension 1) at once, carrying their hidden states.
+    """Steps several fitted SignalGRUs (same hidden size) at once, carrying their hidden states.
+
+    Each GRU reads some columns of one input vector: ``inputs[g]`` are GRU ``g``'s columns, in the order it
+    was trained on (default: GRU ``g`` reads column ``g`` alone, one GRU per signal); a joint GRU reads
+    several. A GRU is unscored (NaN) at a step where any of its columns is NaN.
 
     A compiled kernel follows torch's GRU equations (gates r, z, n in that
     order) in single precision: the weights are float32, which they are
@@ -486,16 +496,24 @@ class StackedGRUStepper:
     more than a core's L2 cache, so its speed is the L3 cache's bandwidth.
     """
 
-    def __init__(self, grus: Sequence[SignalGRU]) -> None:
+    def __init__(self, grus: Sequence[SignalGRU], inputs: Sequence[Sequence[int]] | None = None) -> None:
         models = [gru._inference_model() for gru in grus]
-        if len({m.gru.hidden_size for m in models}) != 1 or any(m.gru.input_size != 1 for m in models):
-            raise ValueError("StackedGRUStepper needs GRUs with one hidden size and input dimension 1")
+        inputs = [(g,) for g in range(len(models))] if inputs is None else [tuple(c) for c in inputs]
+        if len({m.gru.hidden_size for m in models}) != 1:
+            raise ValueError("StackedGRUStepper needs GRUs of one hidden size")
+        if len(inputs) != len(models) or any(m.gru.input_size != len(c) for m, c in zip(models, inputs)):
+            raise ValueError(f"StackedGRUStepper: each GRU needs as many input columns as its input dimension "
+                             f"({[m.gru.input_size for m in models]}), got {inputs}")
 
         def stacked(get, dtype=np.float64):
             return np.ascontiguousarray(np.stack([get(m).detach().double().numpy() for m in models]).astype(dtype))
 
+        width = max(len(c) for c in inputs)
         self._hidden_size = models[0].gru.hidden_size
-        self._w_ih = stacked(lambda m: m.gru.weight_ih_l0[:, 0])
+        self._columns = np.array([c + (-1,) * (width - len(c)) for c in inputs], dtype=np.int64)
+        self._w_ih = np.zeros((len(models), width, 3 * self._hidden_size))  # column-major: one row per input
+        for g, model in enumerate(models):
+            self._w_ih[g, :len(inputs[g])] = model.gru.weight_ih_l0.detach().double().numpy().T
         self._b_ih = stacked(lambda m: m.gru.bias_ih_l0)
         self._w_hh = stacked(lambda m: m.gru.weight_hh_l0, np.float32)
         self._b_hh = stacked(lambda m: m.gru.bias_hh_l0)
@@ -505,8 +523,9 @@ class StackedGRUStepper:
         self._head_2_bias = stacked(lambda m: m.head[3].bias[0])
         self._gates = np.empty((len(models), 3 * self._hidden_size), dtype=np.float32)
         self._activations = np.empty((len(models), self._head_1.shape[1]), dtype=np.float32)
-        self._scratch = np.empty(7 * self._hidden_size)
-        self._step_inputs = np.empty(len(models))  # step_scaled's clipped inputs and probabilities, not returned
+        self._scratch = np.empty(10 * self._hidden_size)
+        self._width = int(self._columns.max()) + 1  # the input vector reaches at least this far
+        self._step_inputs = np.empty(self._width)  # step_scaled's clipped inputs, not returned
         self._probabilities = np.empty(len(models))
         self.reset()
 
@@ -515,70 +534,94 @@ class StackedGRUStepper:
         self._hidden_single = np.zeros((len(self._w_ih), self._hidden_size), dtype=np.float32)
 
     def step(self, x: np.ndarray | float) -> np.ndarray:
-        """Advance every GRU by one step with its input ``x[i]``; return each P(failure), NaN where ``x[i]`` is NaN."""
+        """Advance every GRU by one step on the input vector ``x`` (each reads its columns); return each
+        P(failure), NaN where one of its columns is NaN."""
+        x = np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64)
+        self._check_width(len(x))
         out = np.empty(len(self._w_ih))
-        _gru_step(np.ascontiguousarray(np.reshape(x, -1), dtype=np.float64), *self._arrays(), out)
+        _gru_step(x, *self._arrays(), out)
         return out
 
     def step_scaled(self, values: np.ndarray, center: np.ndarray, scale: np.ndarray, clip: float,
-                    columns: np.ndarray, scaled: np.ndarray) -> float:
+                    members: np.ndarray, scaled: np.ndarray) -> float:
         """One step from raw signal ``values`` in one compiled call, for an online monitor: write
         ``(values - center) / scale`` to ``scaled``, feed it clipped to ±``clip`` to the GRUs (``inf``: no
-        clipping; NaN stays NaN), and return the mean P(failure) of the GRUs ``columns``, summed in that
+        clipping; NaN stays NaN), and return the mean P(failure) of the GRUs ``members``, summed in that
         order (NaN where one of them is unscored)."""
-        return _scaled_step(values, center, scale, clip, columns, scaled, *self._arrays(), self._step_inputs,
+        if len(values) != len(self._step_inputs):
+            self._check_width(len(values))
+            self._step_inputs = np.empty(len(values))
+        return _scaled_step(values, center, scale, clip, members, scaled, *self._arrays(), self._step_inputs,
                             self._probabilities)
 
+    def _check_width(self, width: int) -> None:
+        if width < self._width:
+            raise ValueError(f"the GRUs read input columns up to {self._width - 1}; got {width} inputs")
+
     def _arrays(self) -> tuple[np.ndarray, ...]:
-        return (self._w_ih, self._b_ih, self._w_hh, self._b_hh, self._head_1, self._head_1_bias, self._head_2,
-                self._head_2_bias, self._hidden, self._hidden_single, self._gates, self._activations,
+        return (self._columns, self._w_ih, self._b_ih, self._w_hh, self._b_hh, self._head_1, self._head_1_bias,
+                self._head_2, self._head_2_bias, self._hidden, self._hidden_single, self._gates, self._activations,
                 self._scratch)
 
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")
-def _scaled_step(values: np.ndarray, center: np.ndarray, scale: np.ndarray, clip: float, columns: np.ndarray,
-                 scaled: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray, b_hh: np.ndarray,
-                 head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray, head_2_bias: np.ndarray,
-                 hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray, activations: np.ndarray,
-                 scratch: np.ndarray, bounded: np.ndarray, probabilities: np.ndarray) -> float:
+def _scaled_step(values: np.ndarray, center: np.ndarray, scale: np.ndarray, clip: float, members: np.ndarray,
+                 scaled: np.ndarray, columns: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray,
+                 b_hh: np.ndarray, head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray,
+                 head_2_bias: np.ndarray, hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray,
+                 activations: np.ndarray, scratch: np.ndarray, bounded: np.ndarray,
+                 probabilities: np.ndarray) -> float:
     """:meth:`StackedGRUStepper.step_scaled`: the scaling of :class:`~harness.info.MetricScaler` (the same
     float64 operations), :func:`_gru_step`, and the mean of the fused probabilities."""
     for q in range(values.shape[0]):
         scaled[q] = (values[q] - center[q]) / scale[q]
         bounded[q] = -clip if scaled[q] < -clip else (clip if scaled[q] > clip else scaled[q])
-    _gru_step(bounded, w_ih, b_ih, w_hh, b_hh, head_1, head_1_bias, head_2, head_2_bias, hidden, hidden_single,
-              gates, activations, scratch, probabilities)
+    _gru_step(bounded, columns, w_ih, b_ih, w_hh, b_hh, head_1, head_1_bias, head_2, head_2_bias, hidden,
+              hidden_single, gates, activations, scratch, probabilities)
     total = 0.0
-    for column in columns:
-        total += probabilities[column]
-    return total / columns.shape[0]
+    for member in members:
+        total += probabilities[member]
+    return total / members.shape[0]
 
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")
-def _gru_step(x: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray, b_hh: np.ndarray,
-              head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray, head_2_bias: np.ndarray,
-              hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray, activations: np.ndarray,
-              scratch: np.ndarray, out: np.ndarray) -> None:
-    """One step of every GRU and its head; a NaN input (an unscored step) is fed as 0 and gives NaN.
+def _gru_step(x: np.ndarray, columns: np.ndarray, w_ih: np.ndarray, b_ih: np.ndarray, w_hh: np.ndarray,
+              b_hh: np.ndarray, head_1: np.ndarray, head_1_bias: np.ndarray, head_2: np.ndarray,
+              head_2_bias: np.ndarray, hidden: np.ndarray, hidden_single: np.ndarray, gates: np.ndarray,
+              activations: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> None:
+    """One step of every GRU and its head; GRU ``g`` reads ``x[columns[g]]`` (``-1`` pads the list). A NaN
+    column is fed as 0, as :func:`padded_batch` does, and makes the GRU's step unscored (NaN).
 
-    ``scratch`` holds 7 × hidden float64 values: the gates' pre-activations, their values and
-    :mod:`harness.simd`'s work space, kept apart so that every elementwise loop vectorises.
+    ``scratch`` holds 10 × hidden float64 values: the inputs' drive of the three gates, the gates'
+    pre-activations, their values and :mod:`harness.simd`'s work space, kept apart so that every elementwise
+    loop vectorises.
     """
     signals, size = hidden.shape
-    pre = scratch[:2 * size]
-    rz = scratch[2 * size:4 * size]
-    work = scratch[4 * size:6 * size]
-    new = scratch[6 * size:7 * size]
+    drive = scratch[:3 * size]
+    pre = scratch[3 * size:5 * size]
+    rz = scratch[5 * size:7 * size]
+    work = scratch[7 * size:9 * size]
+    new = scratch[9 * size:10 * size]
     for g in range(signals):
-        unscored = math.isnan(x[g])
-        value = 0.0 if unscored else x[g]
+        unscored = False
+        for i in range(3 * size):
+            drive[i] = b_ih[g, i]
+        for j in range(columns.shape[1]):
+            column = columns[g, j]
+            if column < 0:
+                break
+            if math.isnan(x[column]):
+                unscored = True
+                continue
+            value = x[column]
+            for i in range(3 * size):
+                drive[i] += w_ih[g, j, i] * value
         simd.matvec(w_hh[g], hidden_single[g], gates[g])
         for i in range(2 * size):
-            pre[i] = w_ih[g, i] * value + b_ih[g, i] + (gates[g, i] + b_hh[g, i])
+            pre[i] = drive[i] + (gates[g, i] + b_hh[g, i])
         simd.sigmoid(pre, rz, work)
         for i in range(size):
-            pre[i] = w_ih[g, 2 * size + i] * value + b_ih[g, 2 * size + i] + rz[i] * (gates[g, 2 * size + i]
-                                                                                   + b_hh[g, 2 * size + i])
+            pre[i] = drive[2 * size + i] + rz[i] * (gates[g, 2 * size + i] + b_hh[g, 2 * size + i])
         simd.tanh(pre[:size], new, work[:size])
         for i in range(size):
             hidden[g, i] = new[i] + rz[size + i] * (hidden[g, i] - new[i])

@@ -26,8 +26,15 @@ from harness.data import RolloutSet
 from harness.detect.conformal import FunctionalCP
 from harness.detect.diagnosis import Diagnosis, ModeDiagnoser, can_diagnose
 from harness.detect.fusion import MeanFusion
-from harness.detect.gru import SignalGRU, StackedGRUStepper, fit_independent
+from harness.detect.gru import SignalGRU, StackedGRUStepper, fit_independent, stratified_split
+from harness.eval.metrics import auc_max_pooled
 from harness.info import MetricScaler
+
+#: The member that reads every signal at once (``fusion`` other than ``"late"``).
+JOINT = "joint"
+#: ``fusion`` choices: the paper's late fusion, one joint GRU, both (the joint GRU a member of the mean), or the
+#: one of these three that a held-out part of the training rollouts prefers (:meth:`SignalFusionDetector.fit_grus`).
+FUSIONS = ("late", "late+joint", "joint", "select")
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,7 +92,21 @@ class SignalFusionDetector(Detector):
     :class:`~harness.detect.gru.SignalGRU`); ``scaling`` and ``clip`` configure the
     :class:`~harness.info.MetricScaler`; ``fuse`` picks the signals to fuse
     (default: all), and can change after fitting with :meth:`with_fusion`.
+
+    ``fusion`` (class default ``"late"``; a parameter of the detectors with several signals) chooses the
+    members whose mean P(failure) is the score: ``"late"``, one GRU per signal (the paper's fusion);
+    ``"joint"``, one GRU reading every signal at once (:data:`JOINT`, with fan-in input weights, outside the
+    paper); ``"late+joint"``, both; ``"select"``, the one of these three with the highest max-pooled AUC on a
+    stratified ``selection_fraction`` of the training rollouts held out from the GRUs' training, refitted on
+    all of them. Learned: ``fused_`` (the members, fused unless ``fuse`` names a subset), ``grus_`` (member
+    name → GRU) and, under
+    ``"select"``, ``selection_`` (each candidate's held-out AUC). Why a choice at all: the fusion that beats
+    the running-summary floor depends on the source (``leaderboards/v1/floor-study``, "Late fusion against
+    joint fitting", and "Choosing the fusion on held-out rollouts").
     """
+
+    fusion: str = "late"
+    selection_fraction: float = 0.25
 
     scaling: str
     clip: float | None
@@ -137,21 +158,74 @@ class SignalFusionDetector(Detector):
         return self.fit_grus(self.normalised_signals(train), train.labels(), seed=seed)
 
     def fit_grus(self, normalised: list[np.ndarray], labels: np.ndarray, *, seed: int = 0) -> Self:
-        """Fit the per-signal GRUs and the fusion on already normalised training signals.
+        """Fit the GRUs and the fusion on already normalised training signals (``fusion``: which members).
 
-        The GRUs are independent and fit in parallel threads where torch may use several
+        Under ``fusion="select"`` every member (one GRU per signal and the joint GRU) is first fitted on the
+        training rollouts less a held-out ``selection_fraction`` (:func:`~harness.detect.gru.stratified_split`);
+        the candidate fusion with the best held-out AUC (ties: the order of :data:`FUSIONS`) is chosen, and its
+        members are refitted on all the training rollouts, as a fixed ``fusion`` would fit them. The GRUs are
+        independent and fit in parallel threads where torch may use several
         (:func:`~harness.detect.gru.fit_independent`); the models do not depend on it.
 
         :meth:`fit` ends here; on its own it lets a study of the GRU's training options (a copy of a fitted
         detector with other ``epochs`` or ``learning_rate``) reuse the signals instead of recomputing them.
         """
-        names = self.signal_names
-        fitted = fit_independent([SignalGRU.like(self) for _ in names],
-                                 [[z[:, q] for z in normalised] for q in range(len(names))], labels,
-                                 [seed + q for q in range(len(names))])
-        self.grus_ = dict(zip(names, fitted))
-        self.fusion_ = MeanFusion().fit(self.signal_names, self._probabilities(normalised))
+        check_fusion(self.fusion, self.selection_fraction)
+        labels = np.asarray(labels)
+        fusion = self.fusion
+        if fusion == "select":
+            kept, held = stratified_split(labels, self.selection_fraction, seed)
+            self.grus_ = self._fit_members([normalised[i] for i in kept], labels[kept], seed,
+                                           self.members_of("late+joint"))
+            probabilities = self._probabilities([normalised[i] for i in held])
+            self.selection_ = {candidate: auc_max_pooled(self._mean_of(probabilities, self.members_of(candidate)),
+                                                         labels[held]) for candidate in FUSIONS[:-1]}
+            fusion = max(FUSIONS[:-1], key=lambda candidate: self.selection_[candidate])
+        self.fused_ = self.members_of(fusion)
+        self.grus_ = self._fit_members(normalised, labels, seed, self.fused_)
+        self.fusion_ = MeanFusion().fit(self.fused_, self._probabilities(normalised))
         return self
+
+    def members_of(self, fusion: str) -> tuple[str, ...]:
+        """The members a ``fusion`` other than ``"select"`` fuses."""
+        return {"late": self.signal_names, "joint": (JOINT,), "late+joint": (*self.signal_names, JOINT)}[fusion]
+
+    @property
+    def fused_members(self) -> tuple[str, ...]:
+        """The members the score fuses: ``fuse`` where given, else the fitted ``fused_``."""
+        return tuple(self.fuse) if self.fuse is not None else self.fused_
+
+    def _fit_members(self, normalised: list[np.ndarray], labels: np.ndarray, seed: int,
+                     members: tuple[str, ...]) -> dict[str, SignalGRU]:
+        """The GRUs of ``members``, by name: a signal's reads its column (seed ``seed + q`` for signal ``q``), the
+        joint GRU every column (fan-in input weights, seed ``seed``)."""
+        grus, inputs, seeds = [], [], []
+        for member in members:
+            columns = list(self._member_inputs(member))
+            params = SignalGRU.like(self).get_params()
+            grus.append(SignalGRU(**{**params, "input_init": "fan_in"}) if member == JOINT else SignalGRU(**params))
+            inputs.append([z[:, columns] if member == JOINT else z[:, columns[0]] for z in normalised])
+            seeds.append(seed if member == JOINT else seed + columns[0])
+        return dict(zip(members, fit_independent(grus, inputs, labels, seeds)))
+
+    def fusion_notes(self) -> dict[str, str]:
+        """What the last fit fuses, for :meth:`~harness.contracts.Detector.fit_notes` (none under the default
+        late fusion): the members and, under ``"select"``, each candidate's held-out AUC."""
+        if not hasattr(self, "fused_") or self.fusion == "late":
+            return {}
+        note = " + ".join(self.fused_)
+        if hasattr(self, "selection_"):
+            note += " (held-out AUC " + ", ".join(f"{c} {auc:.3f}" for c, auc in self.selection_.items()) + ")"
+        return {"fusion": note}
+
+    def _member_inputs(self, member: str) -> tuple[int, ...]:
+        """The signal columns ``member`` reads."""
+        return tuple(range(len(self.signal_names))) if member == JOINT else (self.signal_names.index(member),)
+
+    def _mean_of(self, probabilities: list[np.ndarray], members: tuple[str, ...]) -> list[np.ndarray]:
+        """The mean P(failure) of ``members`` from per-member ``probabilities`` (columns in ``grus_`` order)."""
+        columns = [list(self.grus_).index(member) for member in members]
+        return [p[:, columns].mean(axis=1) for p in probabilities]
 
     def normalised_signals(self, rollouts: RolloutSet, *, clipped: bool = True) -> list[np.ndarray]:
         """Signals scaled with training statistics (unscored steps stay NaN): what the GRUs read (``clipped``),
@@ -159,21 +233,22 @@ class SignalFusionDetector(Detector):
         return [self.scaler_.transform(values, clipped=clipped) for values in self._signals(rollouts)]
 
     def _probabilities(self, normalised: list[np.ndarray]) -> list[np.ndarray]:
-        per_signal = [self.grus_[name].predict_proba([z[:, q] for z in normalised])
-                      for q, name in enumerate(self.signal_names)]
-        return [np.stack(columns, axis=1) for columns in zip(*per_signal)]
+        per_member = [gru.predict_proba([z[:, list(self._member_inputs(name))] for z in normalised])
+                      for name, gru in self.grus_.items()]
+        return [np.stack(columns, axis=1) for columns in zip(*per_member)]
 
     def probabilities(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        """Per-signal P(failure), (T, m) per rollout."""
+        """Each fused member's P(failure), (T, members) per rollout, columns in ``grus_`` order (``fused_``)."""
         self._check_fitted()
         self._check_rollouts(rollouts)
         return self._probabilities(self.normalised_signals(rollouts))
 
     def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
-        return [self.fusion_.fuse(p, self.fuse)[1] for p in self.probabilities(rollouts)]
+        return [self.fusion_.fuse(p, self.fused_members)[1] for p in self.probabilities(rollouts)]
 
     def with_fusion(self, signals: Sequence[str]) -> Self:
-        """The same fitted detector fusing only ``signals`` (no retraining)."""
+        """The same fitted detector fusing only ``signals`` (member names: signals, or :data:`JOINT` where it
+        was fitted; no retraining)."""
         self._check_fitted()
         view = copy.copy(self)
         view.fuse = tuple(signals)
@@ -203,7 +278,9 @@ class SignalFusionDetector(Detector):
         """The fitted state as plain containers and tensors (declared ``persistence``)."""
         state: dict[str, Any] = {"scaler": self.scaler_.to_state(), "fusion": self.fusion_.to_state(),
                                  "grus": {name: gru.state_dict() for name, gru in self.grus_.items()},
-                                 "signals": self._signal_state()}
+                                 "fused": list(self.fused_), "signals": self._signal_state()}
+        if hasattr(self, "selection_"):
+            state["selection"] = dict(self.selection_)
         if hasattr(self, "cp_"):
             state["cp"] = self.cp_.to_state()
             state["diagnoser"] = self.diagnoser_.to_state()
@@ -215,6 +292,9 @@ class SignalFusionDetector(Detector):
         self.scaler_ = MetricScaler.from_state(state["scaler"])
         self.fusion_ = MeanFusion.from_state(state["fusion"])
         self.grus_ = {name: SignalGRU.from_state_dict(gru) for name, gru in state["grus"].items()}
+        self.fused_ = tuple(state.get("fused", self.signal_names))  # saved before fusion was a choice: late
+        if "selection" in state:
+            self.selection_ = dict(state["selection"])
         if "cp" in state:
             self.cp_ = FunctionalCP.from_state(state["cp"])
             self.diagnoser_ = ModeDiagnoser.from_state(state["diagnoser"])
@@ -241,7 +321,8 @@ class SignalFusionDetector(Detector):
 class SignalMonitor:
     """Online counterpart of :meth:`SignalFusionDetector.score`: the same numbers, one step at a time.
 
-    Everything a step needs that does not depend on the step is prepared here, once: the fused columns and,
+    Everything a step needs that does not depend on the step is prepared here, once: the fused members (only
+    they are stepped) and,
     with a horizon, θ and its alarm bound at every step. A step is then the signal stream, one compiled call
     for the scaling, the GRUs and the fusion, and two lookups.
     """
@@ -249,10 +330,11 @@ class SignalMonitor:
     def __init__(self, detector: SignalFusionDetector, stream: Any, horizon: int | None) -> None:
         self._names = detector.signal_names
         self._stream = stream
-        self._grus = StackedGRUStepper([detector.grus_[name] for name in detector.signal_names])
-        self._mean, self._std = detector.fusion_.statistics(detector.fuse)
-        self._columns = np.array([detector.signal_names.index(s) for s in (detector.fuse or detector.signal_names)],
-                                 dtype=np.int64)
+        members = detector.fused_members
+        self._grus = StackedGRUStepper([detector.grus_[name] for name in members],
+                                       [detector._member_inputs(name) for name in members])
+        self._mean, self._std = detector.fusion_.statistics(members)
+        self._members = np.arange(len(members), dtype=np.int64)
         scaler = detector.scaler_
         self._center, self._scale = scaler.center_, scaler.scale_
         self._clip = np.inf if scaler.clip is None else float(scaler.clip)
@@ -283,7 +365,7 @@ class SignalMonitor:
     def _advance(self, record: StepRecord, extra: dict[str, np.ndarray]) -> StepResult:
         z = np.empty(len(self._names))
         p_fail = self._grus.step_scaled(self._stream.update(record, extra), self._center, self._scale, self._clip,
-                                        self._columns, z)
+                                        self._members, z)
         score = (p_fail - self._mean) / self._std
         progress = threshold = None
         alarm = False
@@ -318,3 +400,11 @@ def resolve_source(requested: str | None, names: Mapping[str, str]) -> str:
         raise ValueError(f"this detector has no signals fitted for {requested!r} (it knows {known}); fit it on "
                          f"rollouts that include {requested!r}")
     raise ValueError(f"policy {requested!r} names several sources {candidates}; pass one of these fingerprints")
+
+
+def check_fusion(fusion: str, selection_fraction: float) -> None:
+    """Raise a clear error for a ``fusion`` not in :data:`FUSIONS` or a held-out fraction outside (0, 1)."""
+    if fusion not in FUSIONS:
+        raise ValueError(f"fusion must be one of {FUSIONS}, got {fusion!r}")
+    if fusion == "select" and not 0 < selection_fraction < 1:
+        raise ValueError(f"selection_fraction must lie in (0, 1) to hold rollouts out, got {selection_fraction}")

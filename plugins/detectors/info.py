@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from harness.data import RolloutSet
-from harness.detect.pipeline import SignalFusionDetector
+from harness.detect.pipeline import SignalFusionDetector, check_fusion
 from harness.detect.signals import InfoSignals
 from harness.info import TRIPLET
 
@@ -34,7 +34,10 @@ class TriInfoDetector(SignalFusionDetector):
       rollouts), ``memory_horizon`` (chrono initialisation of the update gates, memories spread over 2 …
       40 steps by default; ``None``: torch's) and ``input_init`` (``"torch"``, the default: torch's input
       weights, U(±1/√hidden); ``"fan_in"``: variance 1 / input_dim, a measured option), see :mod:`harness.detect.gru`;
-    * ``fuse``: signals to fuse (default all); ``diagnosis_threshold``: τ of the mode rules.
+    * fusion: ``fusion`` (``"late"``, the paper's mean of one GRU per signal; ``"joint"``, ``"late+joint"`` or
+      ``"select"``, see :class:`~harness.detect.pipeline.SignalFusionDetector`) and ``selection_fraction``
+      (the held-out share of the training rollouts under ``"select"``);
+    * ``fuse``: members to fuse (default: those of ``fusion``); ``diagnosis_threshold``: τ of the mode rules.
     """
 
     requires = ("state_emb", "action_emb")
@@ -46,7 +49,8 @@ class TriInfoDetector(SignalFusionDetector):
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
                  validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0,
                  truncation: int | None = None, memory_horizon: int | None = 40, input_init: str = "torch",
-                 fuse: Sequence[str] | None = None, diagnosis_threshold: float = 2.0) -> None:
+                 fusion: str = "late", selection_fraction: float = 0.25, fuse: Sequence[str] | None = None,
+                 diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window
         self.k = k
@@ -70,6 +74,9 @@ class TriInfoDetector(SignalFusionDetector):
         self.truncation = truncation
         self.memory_horizon = memory_horizon
         self.input_init = input_init
+        self.fusion = fusion
+        self.selection_fraction = selection_fraction
+        check_fusion(fusion, selection_fraction)
         self.fuse = None if fuse is None else tuple(fuse)
         self.diagnosis_threshold = diagnosis_threshold
         InfoSignals.of(self)  # validates metrics, window and k now
@@ -88,8 +95,9 @@ class TriInfoDetector(SignalFusionDetector):
         return self.signals_.stream(source)
 
     def fit_notes(self) -> dict[str, str]:
-        """How each source's projection came about (see :meth:`harness.detect.signals.InfoSignals.routes`)."""
-        return self.signals_.routes() if hasattr(self, "signals_") else {}
+        """How each source's projection came about (see :meth:`harness.detect.signals.InfoSignals.routes`) and,
+        unless it is late, what the fusion fuses."""
+        return {**(self.signals_.routes() if hasattr(self, "signals_") else {}), **self.fusion_notes()}
 
     def _signal_state(self) -> dict[str, Any]:
         return self.signals_.to_state()

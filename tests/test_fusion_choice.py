@@ -13,7 +13,7 @@ from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.gru import SignalGRU, StackedGRUStepper, stratified_split
 from harness.detect.persistence import load_detector, save_detector
 from harness.detect.pipeline import JOINT
-from harness.eval import auc_max_pooled
+from harness.eval import per_step_log_loss
 from plugins.detectors.info import TriInfoDetector
 
 SMALL = dict(length=(40, 60), failure_rate=0.5, state_emb_dim=16, action_emb_dim=8)
@@ -65,7 +65,7 @@ def test_each_fusion_fits_and_fuses_its_members(fusion, members, fused, train, t
 
 def test_the_joint_member_can_be_fused_alone_or_left_out_after_fitting(train, test_set):
     both = small(fusion="late+joint").fit(train, seed=0)
-    late = small().fit(train, seed=0)
+    late = small(fusion="late").fit(train, seed=0)
     for a, b in zip(both.with_fusion(SIGNALS).score(test_set), late.score(test_set)):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)  # same seeds: the same per-signal GRUs
     assert [len(s) for s in both.with_fusion((JOINT,)).score(test_set)] == list(test_set.lengths())
@@ -73,12 +73,19 @@ def test_the_joint_member_can_be_fused_alone_or_left_out_after_fitting(train, te
         late.with_fusion((JOINT,))
 
 
+def test_per_step_log_loss_pools_scored_steps():
+    p = [np.array([np.nan, 0.5, 0.9]), np.array([0.2])]
+    expected = -np.mean([np.log(0.5), np.log(0.9), np.log(0.8)])
+    assert per_step_log_loss(p, np.array([1, 0])) == pytest.approx(expected, rel=1e-12)
+    assert np.isfinite(per_step_log_loss([np.array([1.0, 0.0])], np.array([0])))  # clipped, not infinite
+
+
 def test_select_chooses_on_held_out_rollouts_and_refits_its_choice_on_all(train, test_set):
     detector = small(fusion="select", selection_fraction=0.3).fit(train, seed=4)
     assert set(detector.selection_) == {"late", "late+joint", "joint"}
-    best = max(("late", "late+joint", "joint"), key=lambda c: detector.selection_[c])
+    best = min(("late", "late+joint", "joint"), key=lambda c: detector.selection_[c])
     assert detector.fused_ == detector.members_of(best)
-    # the held-out AUCs are those of every member fitted on the kept rollouts only
+    # the held-out losses are those of every member fitted on the kept rollouts only
     kept, held = stratified_split(train.labels(), 0.3, 4)
     assert len(held) == 12
     normalised = detector.normalised_signals(train)
@@ -86,16 +93,16 @@ def test_select_chooses_on_held_out_rollouts_and_refits_its_choice_on_all(train,
     subset.fusion = "late+joint"
     subset.fit_grus([normalised[i] for i in kept], train.labels()[kept], seed=4)
     held_probabilities = subset._probabilities([normalised[i] for i in held])
-    for candidate, auc in detector.selection_.items():
-        assert auc == auc_max_pooled(subset._mean_of(held_probabilities, subset.members_of(candidate)),
-                                     train.labels()[held])
+    for candidate, loss in detector.selection_.items():
+        assert loss == per_step_log_loss(subset._mean_of(held_probabilities, subset.members_of(candidate)),
+                                         train.labels()[held])
     # the kept members are the choice fitted on every training rollout
     fixed = small(fusion=best).fit(train, seed=4)
     for a, b in zip(detector.score(test_set), fixed.score(test_set)):
         np.testing.assert_array_equal(a, b)
-    assert re.fullmatch(re.escape(" + ".join(detector.fused_)) + r" \(held-out AUC late [01]\.\d{3}, "
-                        r"late\+joint [01]\.\d{3}, joint [01]\.\d{3}\)", detector.fit_notes()["fusion"])
-    assert "fusion" not in small().fit(train, seed=0).fit_notes()
+    assert re.fullmatch(re.escape(" + ".join(detector.fused_)) + r" \(held-out log loss late \d+\.\d{3}, "
+                        r"late\+joint \d+\.\d{3}, joint \d+\.\d{3}\)", detector.fit_notes()["fusion"])
+    assert "fusion" not in small(fusion="late").fit(train, seed=0).fit_notes()
 
 
 def test_a_stepper_gru_reads_its_columns_and_a_nan_column_is_fed_as_zero():

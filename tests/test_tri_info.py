@@ -36,14 +36,21 @@ def test_tri_info_separates_planted_failures(trained, data):
     assert auc_max_pooled(trained.score(test), test.labels()) >= 0.9
 
 
+def test_tri_info_chooses_its_fusion_on_held_out_rollouts_by_default(trained):
+    assert trained.fusion == "select" and set(trained.selection_) == {"late", "late+joint", "joint"}
+    assert trained.fused_ == trained.members_of(min(trained.selection_, key=trained.selection_.get))
+    assert harness.make_detector("info:h_a").fusion == "late"  # one metric alone: one GRU, as in the paper
+
+
 def test_tri_info_grus_start_with_memory_by_default_and_others_with_torch_s_initialisation(trained):
-    assert [gru.memory_horizon for gru in trained.grus_.values()] == [40, 40, 40]
+    assert {gru.memory_horizon for gru in trained.grus_.values()} == {40}
     assert harness.make_detector("tri-info", memory_horizon=None).memory_horizon is None
     assert harness.make_detector("var").memory_horizon is None and harness.make_detector("oracle").memory_horizon is None
 
 
 def test_tri_info_keeps_torch_s_input_weights_by_default_and_passes_fan_in_to_its_grus(trained, data):
-    assert [gru.input_init for gru in trained.grus_.values()] == ["torch"] * 3
+    assert [trained.grus_[s].input_init for s in trained.signal_names if s in trained.grus_] == [
+        "torch"] * len(set(trained.signal_names) & set(trained.grus_))
     fan_in = TriInfoDetector(projection="pca", hidden_size=16, epochs=1, learning_rate=1e-12,
                              input_init="fan_in").fit(data[0], seed=0)
     assert all(gru.input_init == "fan_in" for gru in fan_in.grus_.values())

@@ -90,6 +90,16 @@ def auc_per_step(scores: Sequence[np.ndarray], labels: np.ndarray) -> float:
     return binary_auc(y, x)
 
 
+def per_step_log_loss(probabilities: Sequence[np.ndarray], labels: np.ndarray) -> float:
+    """Mean binary log loss of per-step P(failure) over all scored rollout-steps, each labelled with its
+    rollout's outcome (the GRUs' per-step target); probabilities are clipped to [1e-12, 1 − 1e-12]."""
+    values = [np.asarray(p, dtype=np.float64) for p in probabilities]
+    y = np.concatenate([np.full(np.isfinite(v).sum(), label, dtype=np.float64)
+                        for v, label in zip(values, np.asarray(labels))])
+    p = np.clip(np.concatenate([v[np.isfinite(v)] for v in values]), 1e-12, 1 - 1e-12)
+    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
+
+
 @dataclass(frozen=True)
 class CalibrationCheck:
     """Empirical true-negative rate on test successes against the 1 − α the threshold promises.

@@ -35,9 +35,10 @@ def failbench_register_detectors() -> list[PluginSpec]:
     specs = [
         PluginSpec("tri-info", _INFO, requires=_FIELDS, dependencies=_DEPS, floor="tri-info-summary",
                    floor_match=("metrics",), ood_params=_INFO_OOD,
-                   summary="Tri-Info: H(A), I(A;A'), I(S,S';A) on a VAE projection, one GRU each, mean fusion"),
+                   summary="Tri-Info: H(A), I(A;A'), I(S,S';A) on a VAE projection, one GRU each and a joint GRU, "
+                           "fused as held-out rollouts choose"),
         PluginSpec("tri-info-8", _INFO, requires=_FIELDS, dependencies=_DEPS, defaults={"metrics": METRICS},
-                   ood_params=_INFO_OOD, summary="all eight information metrics, one GRU each, mean fusion"),
+                   ood_params=_INFO_OOD, summary="all eight information metrics, fused as tri-info fuses its three"),
         PluginSpec("logreg", _LOGREG, requires=_FIELDS, dependencies=_DEPS, ood_params=_UNSEEN,
                    summary="memoryless logistic regression on per-step metrics (default: the triplet)"),
         PluginSpec("tri-info-summary", _LOGREG, requires=_FIELDS, dependencies=_DEPS, defaults={"summary": True},
@@ -45,7 +46,7 @@ def failbench_register_detectors() -> list[PluginSpec]:
                    summary="tri-info's floor: logistic regression on a running mean/min/max/std of its signals"),
     ]
     specs += [PluginSpec(f"info:{metric}", _INFO, requires=_FIELDS, dependencies=_DEPS,
-                         defaults={"metrics": (metric,)}, ood_params=_INFO_OOD,
+                         defaults={"metrics": (metric,), "fusion": "late"}, ood_params=_INFO_OOD,
                          summary=f"{SPECS[metric].quantity} alone, one GRU")
               for metric in METRICS]
     return [dataclasses.replace(spec, code=_code(spec)) for spec in specs + _baselines()]

@@ -34,9 +34,10 @@ class TriInfoDetector(SignalFusionDetector):
       rollouts), ``memory_horizon`` (chrono initialisation of the update gates, memories spread over 2 …
       40 steps by default; ``None``: torch's) and ``input_init`` (``"torch"``, the default: torch's input
       weights, U(±1/√hidden); ``"fan_in"``: variance 1 / input_dim, a measured option), see :mod:`harness.detect.gru`;
-    * fusion: ``fusion`` (``"late"``, the paper's mean of one GRU per signal; ``"joint"``, ``"late+joint"`` or
-      ``"select"``, see :class:`~harness.detect.pipeline.SignalFusionDetector`) and ``selection_fraction``
-      (the held-out share of the training rollouts under ``"select"``);
+    * fusion: ``fusion`` (``"select"``, the default: of ``"late"``, the paper's mean of one GRU per signal,
+      ``"late+joint"`` and ``"joint"``, the one with the lowest log loss on held-out training rollouts, see
+      :class:`~harness.detect.pipeline.SignalFusionDetector`; outside the paper, which always fuses late) and
+      ``selection_fraction`` (the held-out share of the training rollouts under ``"select"``);
     * ``fuse``: members to fuse (default: those of ``fusion``); ``diagnosis_threshold``: τ of the mode rules.
     """
 
@@ -49,7 +50,7 @@ class TriInfoDetector(SignalFusionDetector):
                  learning_rate: float = 1e-3, weight_decay: float = 1e-4, dropout: float = 0.1,
                  validation_fraction: float = 0.0, patience: int = 10, min_updates: int = 0,
                  truncation: int | None = None, memory_horizon: int | None = 40, input_init: str = "torch",
-                 fusion: str = "late", selection_fraction: float = 0.25, fuse: Sequence[str] | None = None,
+                 fusion: str = "select", selection_fraction: float = 0.25, fuse: Sequence[str] | None = None,
                  diagnosis_threshold: float = 2.0) -> None:
         self.metrics = tuple(metrics)
         self.window = window

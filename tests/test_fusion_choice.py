@@ -13,7 +13,7 @@ from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.gru import SignalGRU, StackedGRUStepper, stratified_split
 from harness.detect.persistence import load_detector, save_detector
 from harness.detect.pipeline import JOINT
-from harness.eval import per_step_log_loss
+from harness.eval import auc_max_pooled, per_step_log_loss
 from plugins.detectors.info import TriInfoDetector
 
 SMALL = dict(length=(40, 60), failure_rate=0.5, state_emb_dim=16, action_emb_dim=8)
@@ -83,9 +83,9 @@ def test_per_step_log_loss_pools_scored_steps():
 def test_select_chooses_on_held_out_rollouts_and_refits_its_choice_on_all(train, test_set):
     detector = small(fusion="select", selection_fraction=0.3).fit(train, seed=4)
     assert set(detector.selection_) == {"late", "late+joint", "joint"}
-    best = min(("late", "late+joint", "joint"), key=lambda c: detector.selection_[c])
+    best = max(("late", "late+joint", "joint"), key=lambda c: detector.selection_[c])
     assert detector.fused_ == detector.members_of(best)
-    # the held-out losses are those of every member fitted on the kept rollouts only
+    # the held-out AUCs are those of every member fitted on the kept rollouts only
     kept, held = stratified_split(train.labels(), 0.3, 4)
     assert len(held) == 12
     normalised = detector.normalised_signals(train)
@@ -93,15 +93,15 @@ def test_select_chooses_on_held_out_rollouts_and_refits_its_choice_on_all(train,
     subset.fusion = "late+joint"
     subset.fit_grus([normalised[i] for i in kept], train.labels()[kept], seed=4)
     held_probabilities = subset._probabilities([normalised[i] for i in held])
-    for candidate, loss in detector.selection_.items():
-        assert loss == per_step_log_loss(subset._mean_of(held_probabilities, subset.members_of(candidate)),
-                                         train.labels()[held])
+    for candidate, auc in detector.selection_.items():
+        assert auc == auc_max_pooled(subset._mean_of(held_probabilities, subset.members_of(candidate)),
+                                     train.labels()[held])
     # the kept members are the choice fitted on every training rollout
     fixed = small(fusion=best).fit(train, seed=4)
     for a, b in zip(detector.score(test_set), fixed.score(test_set)):
         np.testing.assert_array_equal(a, b)
-    assert re.fullmatch(re.escape(" + ".join(detector.fused_)) + r" \(held-out log loss late \d+\.\d{3}, "
-                        r"late\+joint \d+\.\d{3}, joint \d+\.\d{3}\)", detector.fit_notes()["fusion"])
+    assert re.fullmatch(re.escape(" + ".join(detector.fused_)) + r" \(held-out AUC late [01]\.\d{3}, "
+                        r"late\+joint [01]\.\d{3}, joint [01]\.\d{3}\)", detector.fit_notes()["fusion"])
     assert "fusion" not in small(fusion="late").fit(train, seed=0).fit_notes()
 
 

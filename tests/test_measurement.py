@@ -147,7 +147,9 @@ def test_projections_are_keyed_by_the_checkpoint_not_the_display_name():
     assert first.infos[0].source != second.infos[0].source and first.infos[0].source.startswith("act@")
     detector = TriInfoDetector(projection="pca", hidden_size=4, epochs=1).fit(first + second)
     assert len(detector.signals_.projections) == 2
-    assert set(detector.fit_notes().values()) == {"fitted on the training rollouts"}
+    routes = {source: note for source, note in detector.fit_notes().items() if source != "fusion"}
+    assert set(routes) == {first.infos[0].source, second.infos[0].source}
+    assert set(routes.values()) == {"fitted on the training rollouts"}
     with pytest.raises(ValueError, match="names several sources"):
         detector.monitor(source="act")
     assert detector.monitor(source=first.infos[0].source) is not None

@@ -38,7 +38,7 @@ def test_tri_info_separates_planted_failures(trained, data):
 
 def test_tri_info_chooses_its_fusion_on_held_out_rollouts_by_default(trained):
     assert trained.fusion == "select" and set(trained.selection_) == {"late", "late+joint", "joint"}
-    assert trained.fused_ == trained.members_of(min(trained.selection_, key=trained.selection_.get))
+    assert trained.fused_ == trained.members_of(max(trained.selection_, key=trained.selection_.get))
     assert harness.make_detector("info:h_a").fusion == "late"  # one metric alone: one GRU, as in the paper
 
 

@@ -1,4 +1,5 @@
-"""The detection pipeline: per-signal GRUs, late fusion, functional conformal thresholds, diagnosis, monitors.
+"""The detection pipeline: per-signal (and joint) GRUs, mean fusion, functional conformal thresholds, diagnosis,
+monitors.
 
 Attributes load lazily, so importing this package does not import torch.
 """

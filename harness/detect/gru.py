@@ -48,7 +48,12 @@ so at hidden 256 a 1-d signal reaches each unit through weights of at most
 training splits and lifts tri-info on nine of twelve (v1 Diffusion ManiSkill
 0.520 → 0.689), but overfits the two Panda scripted-noisy sources (0.665 →
 0.582, 0.570 → 0.474) and loses the mean fusion on the synthetic planted
-failures of ``tests/test_tri_info.py`` (0.919 → 0.794), so it is not a default.
+failures of ``tests/test_tri_info.py`` (0.919 → 0.794), so it is not the
+default for one signal's GRU. The joint GRU of the detection pipeline (one GRU
+on every signal, :data:`~harness.detect.pipeline.JOINT`) always takes it: with
+torch's input weights it fell below the floor on three of v1's four
+learned-policy sources (``leaderboards/v1/floor-study``, "Late fusion against
+joint fitting").
 
 **Truncated backpropagation** (``truncation``, an option, off by default):
 a batch is run in consecutive parts of ``truncation`` steps, the hidden state

@@ -1,4 +1,5 @@
-"""The shared detection pipeline: signals → z-normalisation → one SignalGRU per signal → late mean fusion.
+"""The shared detection pipeline: signals → z-normalisation → SignalGRUs (one per signal and/or a joint one) →
+mean fusion.
 
 Subclasses provide the signals (:meth:`SignalFusionDetector._signals`); the
 pipeline does the rest, identically for Tri-Info and every signal-based
@@ -27,7 +28,7 @@ from harness.detect.conformal import FunctionalCP
 from harness.detect.diagnosis import Diagnosis, ModeDiagnoser, can_diagnose
 from harness.detect.fusion import MeanFusion
 from harness.detect.gru import SignalGRU, StackedGRUStepper, fit_independent, stratified_split
-from harness.eval.metrics import per_step_log_loss
+from harness.eval.metrics import auc_max_pooled
 from harness.info import MetricScaler
 
 #: The member that reads every signal at once (``fusion`` other than ``"late"``).
@@ -96,11 +97,11 @@ class SignalFusionDetector(Detector):
     ``fusion`` (class default ``"late"``; a parameter of the detectors with several signals) chooses the
     members whose mean P(failure) is the score: ``"late"``, one GRU per signal (the paper's fusion);
     ``"joint"``, one GRU reading every signal at once (:data:`JOINT`, with fan-in input weights, outside the
-    paper); ``"late+joint"``, both; ``"select"``, the one of these three with the lowest per-step log loss
-    (the GRUs' own objective) on a stratified ``selection_fraction`` of the training rollouts held out from
-    the GRUs' training, refitted on all of them. Learned: ``fused_`` (the members, fused unless ``fuse`` names a subset), ``grus_`` (member
+    paper); ``"late+joint"``, both; ``"select"``, the one of these three with the highest max-pooled AUC (the
+    metric the benchmark ranks by) on a stratified ``selection_fraction`` of the training rollouts held out
+    from the GRUs' training, refitted on all of them. Learned: ``fused_`` (the members, fused unless ``fuse`` names a subset), ``grus_`` (member
     name → GRU) and, under
-    ``"select"``, ``selection_`` (each candidate's held-out log loss). Why a choice at all: the fusion that beats
+    ``"select"``, ``selection_`` (each candidate's held-out AUC). Why a choice at all: the fusion that beats
     the running-summary floor depends on the source (``leaderboards/v1/floor-study``, "Late fusion against
     joint fitting", and "Choosing the fusion on held-out rollouts").
     """
@@ -162,14 +163,14 @@ class SignalFusionDetector(Detector):
 
         Under ``fusion="select"`` every member (one GRU per signal and the joint GRU) is first fitted on the
         training rollouts less a held-out ``selection_fraction`` (:func:`~harness.detect.gru.stratified_split`);
-        the candidate fusion whose mean probability has the lowest per-step log loss on the held-out rollouts
-        (:func:`~harness.eval.metrics.per_step_log_loss`; ties: the order of :data:`FUSIONS`) is chosen, and its
-        members are refitted on all the training rollouts, as a fixed ``fusion`` would fit them. The loss, not
-        the AUC: on the ~20–40 held-out rollouts of a protocol here, max-pooled AUCs of the candidates often
-        differ by their noise, and the AUC rule chose worse on more of the floor study's splits
-        (``leaderboards/v1/floor-study``, "Choosing the fusion on held-out rollouts"). The GRUs are
-        independent and fit in parallel threads where torch may use several
-        (:func:`~harness.detect.gru.fit_independent`); the models do not depend on it.
+        the candidate fusion whose mean probability has the highest max-pooled AUC on the held-out rollouts
+        (ties: the order of :data:`FUSIONS`) is chosen, and its members are refitted on all the training
+        rollouts, as a fixed ``fusion`` would fit them. The AUC, not the held-out per-step log loss: over the
+        floor study's splits the loss rule fell further below the floor where it chose wrong (v1 Diffusion
+        ManiSkill, −0.07) than the AUC rule did (v1 ACT PyBullet, −0.02; ``leaderboards/v1/floor-study``,
+        "Choosing the fusion on held-out rollouts"). The GRUs are independent and fit in parallel threads
+        where torch may use several (:func:`~harness.detect.gru.fit_independent`); the models do not depend
+        on it.
 
         :meth:`fit` ends here; on its own it lets a study of the GRU's training options (a copy of a fitted
         detector with other ``epochs`` or ``learning_rate``) reuse the signals instead of recomputing them.
@@ -182,9 +183,9 @@ class SignalFusionDetector(Detector):
             self.grus_ = self._fit_members([normalised[i] for i in kept], labels[kept], seed,
                                            self.members_of("late+joint"))
             probabilities = self._probabilities([normalised[i] for i in held])
-            self.selection_ = {candidate: per_step_log_loss(self._mean_of(probabilities, self.members_of(candidate)),
-                                                            labels[held]) for candidate in FUSIONS[:-1]}
-            fusion = min(FUSIONS[:-1], key=lambda candidate: self.selection_[candidate])
+            self.selection_ = {candidate: auc_max_pooled(self._mean_of(probabilities, self.members_of(candidate)),
+                                                         labels[held]) for candidate in FUSIONS[:-1]}
+            fusion = max(FUSIONS[:-1], key=lambda candidate: self.selection_[candidate])
         self.fused_ = self.members_of(fusion)
         self.grus_ = self._fit_members(normalised, labels, seed, self.fused_)
         self.fusion_ = MeanFusion().fit(self.fused_, self._probabilities(normalised))
@@ -214,12 +215,12 @@ class SignalFusionDetector(Detector):
 
     def fusion_notes(self) -> dict[str, str]:
         """What the last fit fuses, for :meth:`~harness.contracts.Detector.fit_notes` (none under the default
-        late fusion): the members and, under ``"select"``, each candidate's held-out log loss."""
+        late fusion): the members and, under ``"select"``, each candidate's held-out AUC."""
         if not hasattr(self, "fused_") or self.fusion == "late":
             return {}
         note = " + ".join(self.fused_)
         if hasattr(self, "selection_"):
-            note += " (held-out log loss " + ", ".join(f"{c} {loss:.3f}" for c, loss in self.selection_.items()) + ")"
+            note += " (held-out AUC " + ", ".join(f"{c} {auc:.3f}" for c, auc in self.selection_.items()) + ")"
         return {"fusion": note}
 
     def _member_inputs(self, member: str) -> tuple[int, ...]:

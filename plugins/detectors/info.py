@@ -1,4 +1,4 @@
-"""Tri-Info detectors: windowed information signals on a per-policy projection, one GRU per signal, mean fusion.
+"""Tri-Info detectors: windowed information signals on a per-policy projection, GRUs, mean fusion.
 
 Registered ids: ``tri-info`` (the triplet H(A), I(A;A'), I(S,S';A)),
 ``tri-info-8`` (all eight metrics fused) and ``info:<metric>`` (one metric alone).
@@ -35,7 +35,7 @@ class TriInfoDetector(SignalFusionDetector):
       40 steps by default; ``None``: torch's) and ``input_init`` (``"torch"``, the default: torch's input
       weights, U(±1/√hidden); ``"fan_in"``: variance 1 / input_dim, a measured option), see :mod:`harness.detect.gru`;
     * fusion: ``fusion`` (``"select"``, the default: of ``"late"``, the paper's mean of one GRU per signal,
-      ``"late+joint"`` and ``"joint"``, the one with the lowest log loss on held-out training rollouts, see
+      ``"late+joint"`` and ``"joint"``, the one with the best AUC on held-out training rollouts, see
       :class:`~harness.detect.pipeline.SignalFusionDetector`; outside the paper, which always fuses late) and
       ``selection_fraction`` (the held-out share of the training rollouts under ``"select"``);
     * ``fuse``: members to fuse (default: those of ``fusion``); ``diagnosis_threshold``: τ of the mode rules.

@@ -91,17 +91,17 @@ class SignalFusionDetector(Detector):
     (early stopping), ``min_updates``, ``truncation`` (steps per truncated
     backpropagation update), ``memory_horizon`` and ``input_init`` (the GRU's initialisation; see
     :class:`~harness.detect.gru.SignalGRU`); ``scaling`` and ``clip`` configure the
-    :class:`~harness.info.MetricScaler`; ``fuse`` picks the signals to fuse
-    (default: all), and can change after fitting with :meth:`with_fusion`.
+    :class:`~harness.info.MetricScaler`; ``fuse`` picks the members to fuse
+    (default: those of ``fusion``), and can change after fitting with :meth:`with_fusion`.
 
-    ``fusion`` (class default ``"late"``; a parameter of the detectors with several signals) chooses the
+    ``fusion`` (class default ``"late"``; Tri-Info's parameter, ``"select"`` by default) chooses the
     members whose mean P(failure) is the score: ``"late"``, one GRU per signal (the paper's fusion);
     ``"joint"``, one GRU reading every signal at once (:data:`JOINT`, with fan-in input weights, outside the
     paper); ``"late+joint"``, both; ``"select"``, the one of these three with the highest max-pooled AUC (the
     metric the benchmark ranks by) on a stratified ``selection_fraction`` of the training rollouts held out
-    from the GRUs' training, refitted on all of them. Learned: ``fused_`` (the members, fused unless ``fuse`` names a subset), ``grus_`` (member
-    name → GRU) and, under
-    ``"select"``, ``selection_`` (each candidate's held-out AUC). Why a choice at all: the fusion that beats
+    from the GRUs' training, refitted on all of them. Learned: ``fused_`` (the members, fused unless
+    ``fuse`` names a subset), ``grus_`` (member name → GRU) and, under ``"select"``, ``selection_`` (each
+    candidate's held-out AUC). Why a choice at all: the fusion that beats
     the running-summary floor depends on the source (``leaderboards/v1/floor-study``, "Late fusion against
     joint fitting", and "Choosing the fusion on held-out rollouts").
     """

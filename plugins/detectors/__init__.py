@@ -35,10 +35,9 @@ def failbench_register_detectors() -> list[PluginSpec]:
     specs = [
         PluginSpec("tri-info", _INFO, requires=_FIELDS, dependencies=_DEPS, floor="tri-info-summary",
                    floor_match=("metrics",), ood_params=_INFO_OOD,
-                   summary="Tri-Info: H(A), I(A;A'), I(S,S';A) on a VAE projection, one GRU each and a joint GRU, "
-                           "fused as held-out rollouts choose"),
+                   summary="Tri-Info: H(A), I(A;A'), I(S,S';A) on a VAE projection, GRUs, chosen fusion"),
         PluginSpec("tri-info-8", _INFO, requires=_FIELDS, dependencies=_DEPS, defaults={"metrics": METRICS},
-                   ood_params=_INFO_OOD, summary="all eight information metrics, fused as tri-info fuses its three"),
+                   ood_params=_INFO_OOD, summary="all eight information metrics, GRUs, chosen fusion"),
         PluginSpec("logreg", _LOGREG, requires=_FIELDS, dependencies=_DEPS, ood_params=_UNSEEN,
                    summary="memoryless logistic regression on per-step metrics (default: the triplet)"),
         PluginSpec("tri-info-summary", _LOGREG, requires=_FIELDS, dependencies=_DEPS, defaults={"summary": True},

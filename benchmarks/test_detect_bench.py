@@ -122,4 +122,4 @@ def test_reference_torch_gru_training_epoch_300k_steps(benchmark):
 def test_default_tri_info_fit_300_rollouts_of_400_steps(benchmark):
     train = make_synthetic_rollouts(300, seed=0, length=(400, 400), state_emb_dim=256, action_emb_dim=256)
     detector = benchmark.pedantic(lambda: TriInfoDetector().fit(train, seed=0), rounds=1, iterations=1)
-    assert set(detector.grus_) == set(detector.signal_names)
+    assert detector.fusion == "select" and tuple(detector.grus_) == detector.fused_  # the chosen members, refitted

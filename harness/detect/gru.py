@@ -391,7 +391,6 @@ class SignalGRU:
         """
         return max(self.epochs * math.ceil(n_train / self.batch_size), self.min_updates)
 
-
     def _inference_model(self) -> Any:
         import copy
 

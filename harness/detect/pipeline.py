@@ -186,14 +186,18 @@ class SignalFusionDetector(Detector):
             self.selection_ = {candidate: auc_max_pooled(self._mean_of(probabilities, self.members_of(candidate)),
                                                          labels[held]) for candidate in FUSIONS[:-1]}
             fusion = max(FUSIONS[:-1], key=lambda candidate: self.selection_[candidate])
-        self.fused_ = self.members_of(fusion)
-        self.grus_ = self._fit_members(normalised, labels, seed, self.fused_)
+        self.grus_ = self._fit_members(normalised, labels, seed, self.members_of(fusion))
         self.fusion_ = MeanFusion().fit(self.fused_, self._probabilities(normalised))
         return self
 
     def members_of(self, fusion: str) -> tuple[str, ...]:
         """The members a ``fusion`` other than ``"select"`` fuses."""
         return {"late": self.signal_names, "joint": (JOINT,), "late+joint": (*self.signal_names, JOINT)}[fusion]
+
+    @property
+    def fused_(self) -> tuple[str, ...]:
+        """The members the fit chose, in ``grus_`` order (only they are fitted)."""
+        return tuple(self.grus_)
 
     @property
     def fused_members(self) -> tuple[str, ...]:
@@ -209,7 +213,7 @@ class SignalFusionDetector(Detector):
             columns = list(self._member_inputs(member))
             params = SignalGRU.like(self).get_params()
             grus.append(SignalGRU(**{**params, "input_init": "fan_in"}) if member == JOINT else SignalGRU(**params))
-            inputs.append([z[:, columns] if member == JOINT else z[:, columns[0]] for z in normalised])
+            inputs.append([z[:, columns] for z in normalised])
             seeds.append(seed if member == JOINT else seed + columns[0])
         return dict(zip(members, fit_independent(grus, inputs, labels, seeds)))
 
@@ -283,7 +287,7 @@ class SignalFusionDetector(Detector):
         """The fitted state as plain containers and tensors (declared ``persistence``)."""
         state: dict[str, Any] = {"scaler": self.scaler_.to_state(), "fusion": self.fusion_.to_state(),
                                  "grus": {name: gru.state_dict() for name, gru in self.grus_.items()},
-                                 "fused": list(self.fused_), "signals": self._signal_state()}
+                                 "signals": self._signal_state()}
         if hasattr(self, "selection_"):
             state["selection"] = dict(self.selection_)
         if hasattr(self, "cp_"):
@@ -297,7 +301,6 @@ class SignalFusionDetector(Detector):
         self.scaler_ = MetricScaler.from_state(state["scaler"])
         self.fusion_ = MeanFusion.from_state(state["fusion"])
         self.grus_ = {name: SignalGRU.from_state_dict(gru) for name, gru in state["grus"].items()}
-        self.fused_ = tuple(state.get("fused", self.signal_names))  # saved before fusion was a choice: late
         if "selection" in state:
             self.selection_ = dict(state["selection"])
         if "cp" in state:

@@ -4,9 +4,11 @@ Run on one core: ``OMP_NUM_THREADS=1 taskset -c 1 .venv/bin/python -m pytest ben
 --benchmark-only`` (the fit group takes about half an hour; ``-k "not fit"`` leaves it out).
 
 * ``monitor-step``: one online step of a fitted tri-info detector at hidden 256: projection, the three
-  streaming estimators, three GRU steps, fusion and the alarm lookup, for each projection (raw 7-d inputs;
-  PCA and the default VAE of 256-d embeddings, as from ACT). Goal: <= 100 us with the VAE, <= 60 us without
-  a projection.
+  streaming estimators, the fused members' GRU steps, fusion and the alarm lookup, for each projection (raw
+  7-d inputs; PCA and the default VAE of 256-d embeddings, as from ACT) and each fusion that
+  ``fusion="select"`` can choose (pinned here, since what the selection picks depends on the data):
+  ``late`` (the paper's three GRUs), ``joint`` (one GRU reading the three signals) and ``late+joint``
+  (four). Goal (set for the paper's three GRUs): <= 100 us with the VAE, <= 60 us without a projection.
 * ``act-step``: one ``policy.act(obs)`` of a default-size LeRobot ACT (dim_model 256, chunk 20), queried
   every step with temporal ensembling (the collection default), on PyBullet pick: the reference the
   monitor is compared to (goal: the monitor costs at most a fifth of it).
@@ -31,19 +33,22 @@ from plugins.detectors.info import TriInfoDetector
 from plugins.policies.training import train_policy
 
 
-def _fitted(projection: str, embedding: int) -> tuple[TriInfoDetector, object]:
+def _fitted(projection: str, embedding: int, fusion: str) -> tuple[TriInfoDetector, object]:
     train = make_synthetic_rollouts(40, seed=0, length=(200, 300), state_emb_dim=embedding,
                                     action_emb_dim=embedding)
-    detector = TriInfoDetector(projection=projection, hidden_size=256, epochs=2, vae_epochs=2).fit(train)
+    detector = TriInfoDetector(projection=projection, hidden_size=256, epochs=2, vae_epochs=2,
+                               fusion=fusion).fit(train)
     detector.calibrate(make_synthetic_rollouts(40, seed=1, length=(200, 300), state_emb_dim=embedding,
                                                action_emb_dim=embedding, id_prefix="cal"))
     return detector, train[0]
 
 
 @pytest.mark.benchmark(group="monitor-step")
+@pytest.mark.parametrize("fusion", ["late", "joint", "late+joint"])
 @pytest.mark.parametrize(("projection", "embedding"), [("none", 7), ("pca", 256), ("vae", 256)])
-def test_monitor_step(benchmark, projection, embedding):
-    detector, rollout = _fitted(projection, embedding)
+def test_monitor_step(benchmark, projection, embedding, fusion):
+    detector, rollout = _fitted(projection, embedding, fusion)
+    assert len(detector.fused_) == {"late": 3, "joint": 1, "late+joint": 4}[fusion]
     monitor = detector.monitor(horizon=rollout.length)
     for t in range(40):
         monitor.step(rollout.state_emb[t], rollout.action_emb[t])

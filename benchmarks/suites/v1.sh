@@ -3,8 +3,8 @@
 #
 #   bash benchmarks/suites/v1.sh [train|collect|run|publish|all|check]   (default: all)
 #
-# `check` runs only v1-g1.toml (tri-info, its floor, safe-mlp, var and the G1 ablation rows, about a
-# quarter of the cells) into the same run folder and publishes what the folder holds; `run` then resumes
+# `check` runs only v1-g1.toml (tri-info, its floor, safe-mlp, var, oracle, chance and the G1 ablation rows,
+# about a quarter of the cells) into the same run folder and publishes what the folder holds; `run` then resumes
 # those cells into the full matrix. `publish` publishes every finished cell of the folder, whichever
 # matrix ran it.
 #

@@ -300,3 +300,43 @@ def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the
     assert per_protocol.loc[("strong", "ct: a"), "auc_mean"] == pytest.approx(
         np.mean([cell_aucs["strong-ct: a-0"], cell_aucs["strong-ct: a-1"]]))
     assert per_protocol.loc[("strong", "ct: a"), "auc_low"] < per_protocol.loc[("strong", "ct: a"), "auc_high"]
+
+
+def test_mode_auc_table_scores_each_mode_against_every_success():
+    """A detector that sees drift but not freeze: drift's AUC is high, freeze's is at chance, natural failures
+    (failure_mode "none" or missing) are their own mode, and each row counts its failures and the successes
+    over both seeds; the successes are the same rows for every mode."""
+    import pandas as pd
+
+    from harness.eval import binary_auc
+    from harness.report.tables import NATURAL, mode_auc_table
+
+    rng = np.random.default_rng(5)
+    cells, rollouts, per_seed = [], [], {}
+    for seed in (0, 1):
+        cell = f"det-{seed}"
+        cells.append({"rule": "fcp", "cell": cell, "protocol_label": "p", "detector": "det", "seed": seed,
+                      "reference": None})
+        modes = ["none"] * 20 + ["drift"] * 10 + ["freeze"] * 10 + [None] * 5
+        labels = [0] * 20 + [1] * 25
+        pooled = []
+        for index, (mode, label) in enumerate(zip(modes, labels)):
+            shift = 3.0 if mode == "drift" else 0.0
+            curve = np.r_[np.nan, shift + rng.normal(size=4)]
+            pooled.append(np.nanmax(curve))
+            rollouts.append({"cell": cell, "episode_id": f"e{index}", "label": label, "scores": curve,
+                             "scored_length": 5, "failure_mode": mode})
+        per_seed[seed] = (np.array(pooled), np.array(labels), np.array(modes, dtype=object))
+    table = mode_auc_table(pd.DataFrame(cells), pd.DataFrame(rollouts)).set_index("failure_mode")
+    assert set(table.index) == {"drift", "freeze", NATURAL}
+    for mode, wanted in (("drift", ["drift"]), ("freeze", ["freeze"]), (NATURAL, ["none", None])):
+        expected = []
+        for pooled, labels, modes in per_seed.values():
+            keep = (labels == 0) | np.isin(modes, wanted)
+            expected.append(binary_auc(labels[keep], pooled[keep]))
+        assert table.loc[mode, "auc"] == pytest.approx(np.mean(expected))
+        assert table.loc[mode, "auc_low"] <= table.loc[mode, "auc"] <= table.loc[mode, "auc_high"]
+    assert table.loc["drift", "auc"] > 0.95 and table.loc["drift", "auc_low"] > 0.85
+    assert table.loc["freeze", "auc_low"] < 0.5 < table.loc["freeze", "auc_high"]
+    assert table["successes"].tolist() == [40, 40, 40] and table["cells"].tolist() == [2, 2, 2]
+    assert table.loc["drift", "failures"] == 20 and table.loc[NATURAL, "failures"] == 10

@@ -213,6 +213,12 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     stac_page = (out / "detectors" / "stac.html").read_text()
     assert "Plugin" in stac_page and "plugins.detectors" not in stac_page  # the package and version, not the path
     assert "STAC: cumulative MMD between overlapping sampled chunks" in stac_page  # the plugin's own summary
+    assert "AUC by failure mode" not in markdown  # on the protocol and detector pages only
+    modes = pd.DataFrame(board["tables"]["auc_by_mode"])
+    assert "drift" in set(modes["failure_mode"]) and (modes["failures"] > 0).all()  # every failure injected here
+    assert (modes.groupby(["protocol_label", "detector"])["successes"].nunique() == 1).all()
+    protocol_page = (out / "protocols" / "id-a.html").read_text()
+    assert "AUC by failure mode" in protocol_page and "drift" in protocol_page
     cost = stac_page[stac_page.index("Cost per step"):stac_page.index("First scored step")]
     assert "stac" in cost and "tri-info" not in cost  # only its own cost rows
     assert f"<code>failbench</code> {harness.__version__}" in (out / "index.html").read_text()

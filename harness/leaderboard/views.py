@@ -111,6 +111,24 @@ class Views:
         wide.columns.name, wide.index.name = None, "detector"
         return _select(wide, detector, protocol)
 
+    def failure_modes(self, detector: str | None = None, protocol: str | None = None) -> pd.DataFrame:
+        """AUC [95%] of each failure mode's test failures against every test success, per protocol and
+        detector (rows) and mode (columns), each with its failure count; empty on a board published before the
+        table existed."""
+        table = self.report.tables.get("auc_by_mode", pd.DataFrame())
+        if detector is not None and not table.empty:
+            table = table[table["detector"] == detector]
+        if protocol is not None and not table.empty:
+            table = table[table["protocol_label"] == protocol]
+        if table.empty:
+            return pd.DataFrame()
+        text = table.assign(_text=[f"{_with_interval(r.auc, r.auc_low, r.auc_high)} · {r.failures}"
+                                   for r in table.itertuples()])
+        wide = text.pivot_table(index=["protocol_label", "detector"], columns="failure_mode", values="_text",
+                                aggfunc="first").fillna(MISSING)
+        wide.columns.name = None
+        return wide.reset_index().rename(columns={"protocol_label": "protocol"})
+
     def balanced_accuracy(self, rule: str, detector: str | None = None,
                           protocol: str | None = None) -> list[Section]:
         alpha = self.report.tables["alpha"]
@@ -206,6 +224,14 @@ class Views:
         best_other = self.best_other(detector, protocol)
         if not best_other.table.empty:
             sections.append(best_other)
+        modes = self.failure_modes(detector, protocol) if detector or protocol else pd.DataFrame()
+        if not modes.empty:
+            sections.append(Section("AUC by failure mode [95% interval] · failures", modes,
+                                    "Each mode's test failures against every test success of the protocol "
+                                    "(max-pooled scores, the mean over seeds): which failures a detector sees. "
+                                    "natural: failures no injection caused. The ceiling reads the privileged "
+                                    "state only, so a failure that shows in the actions first can be invisible "
+                                    "to it. Few failures make wide intervals."))
         sections += self.balanced_accuracy("fcp", detector, protocol)
         sections.append(self.calibration("fcp", detector, protocol))
         sections += self.balanced_accuracy("fcp-pointwise", detector, protocol)

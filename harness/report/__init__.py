@@ -87,6 +87,7 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
         "attribution_accuracy": tables.attribution_accuracy(rollouts),
         "attribution_confusion": tables.attribution_confusion(rollouts),
         "lead_time": tables.lead_time_table(rollouts),
+        "auc_by_mode": tables.mode_auc_table(cells, rollouts),
     }
     report = Report(built, manifest, pooled=pooled)
     run = RunTables(Path(run_dir), manifest, cells, rollouts, _store_paths(manifest), read_stores, seed, progress)

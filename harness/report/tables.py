@@ -395,3 +395,44 @@ def lead_time_table(rollouts: pd.DataFrame) -> pd.DataFrame:
                      "delay_mean": float(delay.mean()) if len(delay) else np.nan,
                      "before_onset": float((delay < 0).mean()) if len(delay) else np.nan})
     return pd.DataFrame(rows, columns=["detector", "n", "detected", "delay_median", "delay_mean", "before_onset"])
+
+
+#: The columns of :func:`mode_auc_table`.
+MODE_AUC_COLUMNS = ["protocol_label", "detector", "reference", "failure_mode", "auc", "auc_low", "auc_high",
+                    "failures", "successes", "cells"]
+#: How :func:`mode_auc_table` names the failures that no injection caused.
+NATURAL = "natural"
+
+
+def mode_auc_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
+    """AUC per failure mode: each mode's test failures against every test success of the protocol (max-pooled
+    scores), per detector and protocol, as the mean over seeds with the stratified bootstrap 95% interval of
+    :func:`harness.eval.pooled_auc`; failures that no injection caused are ``natural``. ``failures`` and
+    ``successes`` count the rollouts over the seeds.
+
+    It says which failures a detector sees: a ceiling on privileged state, say, can miss failures that show
+    in the actions first, and a detector can be strong on injected modes and at chance on natural ones."""
+    from harness.eval import pooled_auc
+
+    per_cell = one_row_per_cell(cells)
+    if per_cell.empty or rollouts.empty:
+        return pd.DataFrame(columns=MODE_AUC_COLUMNS)
+    frames = []
+    for cell, frame in _pooled_by_cell(rollouts).items():
+        mode = frame["failure_mode"].where(frame["failure_mode"].notna() & (frame["failure_mode"] != "none"),
+                                           NATURAL)
+        frames.append(frame.assign(cell=cell, mode=mode)[["cell", "label", "mode", "pooled"]])
+    scored = pd.concat(frames, ignore_index=True).merge(
+        per_cell[["cell", "protocol_label", "detector", "reference"]], on="cell")
+    rows = []
+    for (protocol, detector), group in scored.groupby(["protocol_label", "detector"], sort=True):
+        successes = group[group["label"] == 0]
+        for mode in sorted(set(group.loc[group["label"] == 1, "mode"])):
+            chosen = pd.concat([successes, group[(group["label"] == 1) & (group["mode"] == mode)]])
+            interval = pooled_auc([(cell["pooled"].to_numpy(), cell["label"].to_numpy())
+                                   for _, cell in chosen.groupby("cell", sort=True)])
+            rows.append({"protocol_label": protocol, "detector": detector, "reference": group["reference"].iloc[0],
+                         "failure_mode": mode, "auc": interval.auc, "auc_low": interval.low,
+                         "auc_high": interval.high, "failures": int((chosen["label"] == 1).sum()),
+                         "successes": len(successes), "cells": interval.groups})
+    return pd.DataFrame(rows, columns=MODE_AUC_COLUMNS)

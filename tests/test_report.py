@@ -395,6 +395,26 @@ def test_comparing_a_run_with_itself_gives_a_zero_gap_on_every_protocol_it_ran(r
     assert (against["auc_before"] != against["auc_after"]).any()
 
 
+def test_comparing_two_reports_lines_up_auc_and_tnr_per_detector_and_protocol(run, tmp_path):
+    """benchmarks/suites/compare_reports.py reads two report folders; a report against itself shows the same
+    AUC and TNR before and after, and a detector the reports do not hold is named."""
+    write_report(run, tmp_path / "r", store_figures=False)
+    compare = _suite_script("compare_reports").compare
+    alphas = tuple(sorted(set(pd.read_csv(tmp_path / "r" / "alpha.csv")["alpha"])))
+    table = compare(tmp_path / "r", tmp_path / "r", ["stac", "tri-info[window=10]"], alphas)
+    auc = pd.read_csv(tmp_path / "r" / "auc.csv").set_index(["detector", "protocol_label"])
+    assert list(dict.fromkeys(table["detector"])) == ["stac", "tri-info[window=10]"]
+    for row in table.itertuples():
+        assert row.auc_before == row.auc_after == auc.loc[(row.detector, row.protocol_label), "auc_mean"]
+    for alpha in alphas:
+        assert (table[f"tnr{alpha:g}_before"] == table[f"tnr{alpha:g}_after"]).all()
+        assert table[f"tnr{alpha:g}_after"].between(0, 1).all()
+    with pytest.raises(SystemExit, match="not in both reports: \\['nothing'\\]"):
+        compare(tmp_path / "r", tmp_path / "r", ["nothing"])
+    with pytest.raises(SystemExit, match="no auc.csv"):
+        compare(tmp_path, tmp_path / "r")
+
+
 def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run, capsys):
     """benchmarks/suites/findings.py reads the comparisons' pairs from the cells' parameters (the h_a GRU with
     the h_a LogReg; the triplet at W = 20 against the most common W, 10) and prints each with its interval."""

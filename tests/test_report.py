@@ -435,6 +435,22 @@ def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run,
     assert "### Paired: triplet against all eight\n\n(not in this run)" in printed
 
 
+def test_findings_ranks_the_default_detectors_and_lists_the_references_after_them_unranked():
+    """findings.py's table by protocol kind: variants (a label other than the id) are left out, the ranked
+    detectors come first by their OOD mean, and the ceiling and the floor follow, named by role, with no rank."""
+    rows = [("strong", None, "id", False, 0.8), ("strong", None, "ct", True, 0.6), ("weak", None, "ct", True, 0.5),
+            ("oracle", "ceiling", "id", False, 0.9), ("oracle", "ceiling", "ct", True, 0.7),
+            ("chance", "floor", "ct", True, 0.52)]
+    cells = pd.DataFrame([{"rule": "fcp", "cell": f"c{i}", "detector": d, "detector_id": d, "reference": r,
+                           "kind": k, "ood": o, "auc": a} for i, (d, r, k, o, a) in enumerate(rows)]
+                         + [{"rule": "fcp", "cell": "v", "detector": "strong + x", "detector_id": "strong",
+                             "reference": None, "kind": "ct", "ood": True, "auc": 0.99}])
+    table = _suite_script("findings").detectors_by_protocol_kind(cells)
+    assert list(table.index) == ["strong", "weak", "oracle (ceiling)", "chance (floor)"]
+    assert table["OOD rank"].tolist()[:2] == [1, 2] and table["OOD rank"].iloc[2:].isna().all()
+    assert table.loc["oracle (ceiling)", "OOD"] == 0.7 and table.loc["strong", "id"] == 0.8
+
+
 def test_a_run_without_tri_info_gets_none_of_its_tables_or_figures(run, tmp_path):
     """Tri-Info's section applies only when one of its detectors ran: a run of stac alone writes none of it."""
     stac_only = tmp_path / "stac-run"

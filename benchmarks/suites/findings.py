@@ -59,14 +59,21 @@ def window_sweep(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return wide
 
 
-def detectors_by_protocol_kind(results: list[CellResult]) -> pd.DataFrame:
-    """Each default detector's mean AUC per protocol kind and over all OOD cells, ranked by the latter."""
-    cells = one_row_per_cell(cells_frame(results))
+def detectors_by_protocol_kind(cells: pd.DataFrame) -> pd.DataFrame:
+    """Each default detector's mean AUC per protocol kind and over all OOD cells (of a :func:`cells_frame`),
+    ranked by the latter; the reference detectors (the ceiling and the chance floor) follow, named by their
+    role and not ranked."""
+    cells = one_row_per_cell(cells)
     default = cells[cells["detector"] == cells["detector_id"]]
     wide = default.pivot_table(index="detector", columns="kind", values="auc", aggfunc="mean")
     wide["OOD"] = default[default["ood"]].groupby("detector")["auc"].mean()
-    wide["OOD rank"] = wide["OOD"].rank(ascending=False, method="min")
-    return wide.sort_values("OOD", ascending=False)
+    roles = default.dropna(subset=["reference"]).groupby("detector")["reference"].first()
+    reference = wide.index.isin(roles.index)
+    wide["OOD rank"] = wide["OOD"].where(~reference).rank(ascending=False, method="min")
+    wide = pd.concat([wide[~reference].sort_values("OOD", ascending=False),
+                      wide[reference].sort_values("OOD", ascending=False)])
+    wide.index = [f"{name} ({roles[name]})" if name in roles.index else name for name in wide.index]
+    return wide.rename_axis("detector")
 
 
 def signal_cells(cells: pd.DataFrame) -> pd.DataFrame:
@@ -123,7 +130,7 @@ def main(run_dir: str) -> None:
         ("Paired: triplet against all eight", gaps["triplet against all eight"]),
         ("W sweep of the triplet (AUC)", window_sweep(tables)),
         ("Paired: each W against the default W", gaps["W against the default W"]),
-        ("Default detectors by protocol kind (AUC)", detectors_by_protocol_kind(results)),
+        ("Default detectors by protocol kind (AUC)", detectors_by_protocol_kind(every_cell)),
         ("Paired: tri-info against the best other detector, out of distribution", transfer_gaps(tables, results)),
     ]
     for title, frame in sections:

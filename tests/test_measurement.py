@@ -280,7 +280,8 @@ def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the
                 curves = [np.r_[strength * label + rng.normal(size=5), np.nan] for label in labels]
                 cell_aucs[cell] = binary_auc(labels, max_pooled([c[:5] for c in curves]))
                 cells.append({"rule": "fcp", "cell": cell, "protocol_label": protocol, "kind": kind,
-                              "detector": detector, "seed": seed, "auc": cell_aucs[cell], "reference": reference})
+                              "detector": detector, "detector_id": detector, "seed": seed, "auc": cell_aucs[cell],
+                              "reference": reference})
                 rollouts += [{"cell": cell, "episode_id": f"e{i}", "label": int(y), "scores": c, "scored_length": 5}
                              for i, (y, c) in enumerate(zip(labels, curves))]
     cells = pd.DataFrame(cells)
@@ -300,6 +301,34 @@ def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the
     assert per_protocol.loc[("strong", "ct: a"), "auc_mean"] == pytest.approx(
         np.mean([cell_aucs["strong-ct: a-0"], cell_aucs["strong-ct: a-1"]]))
     assert per_protocol.loc[("strong", "ct: a"), "auc_low"] < per_protocol.loc[("strong", "ct: a"), "auc_high"]
+
+
+def test_variants_are_left_out_of_the_ranking_and_are_nobody_s_best_other():
+    """An ablation row of a detector that also runs at its defaults ("det + x") is a variant: the ranking and
+    the best-other pairs leave it out although it scores highest. A detector that runs only under a label
+    ("solo[a]") is ranked as itself."""
+    import pandas as pd
+
+    from harness.report.tables import best_other_table, pooled_scores, ranking_table, variant_labels
+
+    rng = np.random.default_rng(11)
+    labels = np.r_[np.zeros(30), np.ones(30)]
+    cells, rollouts = [], []
+    for detector, detector_id, strength in (("det", "det", 2.0), ("det + x", "det", 5.0), ("solo[a]", "solo", 0.2)):
+        cell = f"{detector}-0"
+        cells.append({"rule": "fcp", "cell": cell, "protocol_label": "p", "kind": "in-domain", "detector": detector,
+                      "detector_id": detector_id, "seed": 0, "auc": 0.5, "reference": None})
+        rollouts += [{"cell": cell, "episode_id": f"e{i}", "label": int(y), "scored_length": 4,
+                      "scores": strength * y + rng.normal(size=4)} for i, y in enumerate(labels)]
+    cells, rollouts = pd.DataFrame(cells), pd.DataFrame(rollouts)
+    assert variant_labels(cells).tolist() == [False, True, False]
+    pooled = pooled_scores(cells, rollouts)
+    assert pooled.groupby("detector")["variant"].first().to_dict() == {"det": False, "det + x": True,
+                                                                        "solo[a]": False}
+    assert ranking_table(pooled)["detector"].tolist() == ["det", "solo[a]"]
+    assert ranking_table(pooled.drop(columns="variant"))["detector"].tolist()[0] == "det + x"  # an older board
+    best = best_other_table(cells.assign(auc=[0.7, 0.99, 0.6]), rollouts).set_index("detector")
+    assert sorted(best.index) == ["det", "solo[a]"] and best.loc["solo[a]", "best_other"] == "det"
 
 
 def test_mode_auc_table_scores_each_mode_against_every_success():

@@ -206,7 +206,9 @@ class Views:
                                     "resampled, the splits held fixed: it is the test sets' noise, not the "
                                     "spread between seeds, which the AUC table's ± shows); rank 1 is the "
                                     "highest. The ceiling (privileged state, not "
-                                    "deployable) and the chance floor are shown under each kind and not ranked. "
+                                    "deployable) and the chance floor are shown under each kind and not ranked; "
+                                    "variants of a detector (ablation rows, swept values) are left to the AUC "
+                                    "table. "
                                     "Overlapping intervals do not settle an order: the paired tests against the "
                                     "best other detector below do, per protocol."))
         sections.append(Section("AUC (mean ± std over seeds [95% interval])", self.auc(detector, protocol),

@@ -50,19 +50,27 @@ def mean_std_pivot(table: pd.DataFrame, index: str | list[str], columns: str | l
 
 
 #: The columns of :func:`pooled_scores`: one row per test rollout of every ok cell.
-POOLED_COLUMNS = ["cell", "protocol_label", "kind", "detector", "reference", "seed", "episode_id", "label",
-                  "pooled"]
+POOLED_COLUMNS = ["cell", "protocol_label", "kind", "detector", "reference", "variant", "seed", "episode_id",
+                  "label", "pooled"]
+
+
+def variant_labels(cells: pd.DataFrame) -> pd.Series:
+    """Per cell, whether its label is a variant: a labelled row (an ablation, a swept value) of a detector
+    that the run also holds at its own id and defaults. A detector run only under labels is its own row."""
+    at_defaults = set(cells.loc[cells["detector"] == cells["detector_id"], "detector_id"])
+    return (cells["detector"] != cells["detector_id"]) & cells["detector_id"].isin(at_defaults)
 
 
 def pooled_scores(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     """Every ok cell's test rollouts with their max-pooled score (``pooled``) and label, beside the cell's
-    protocol, kind, detector, reference role and seed: what the AUCs and their intervals are computed from.
-    A published board keeps it (``report/pooled_scores.parquet``) so that boards can be merged and ranked
-    together without their runs."""
+    protocol, kind, detector, reference role, whether it is a variant (:func:`variant_labels`) and seed:
+    what the AUCs, their intervals and the ranking are computed from. A published board keeps it
+    (``report/pooled_scores.parquet``) so that boards can be merged and ranked together without their runs."""
     per_cell = one_row_per_cell(cells)
     if per_cell.empty or rollouts.empty:
         return pd.DataFrame(columns=POOLED_COLUMNS)
-    meta = per_cell[["cell", "protocol_label", "kind", "detector", "reference", "seed"]]
+    meta = per_cell.assign(variant=variant_labels(per_cell))[["cell", "protocol_label", "kind", "detector",
+                                                              "reference", "variant", "seed"]]
     frames = [frame.reset_index()[["episode_id", "label", "pooled"]].assign(cell=cell)
               for cell, frame in _pooled_by_cell(rollouts).items()]
     return pd.concat(frames, ignore_index=True).merge(meta, on="cell")[POOLED_COLUMNS]
@@ -87,8 +95,11 @@ def ranking_table(pooled: pd.DataFrame) -> pd.DataFrame:
     each detector's mean AUC over its cells of that kind (every protocol and seed), with the stratified
     bootstrap 95% interval of that mean, the number of protocols and cells it covers, and its ``rank`` among
     the ranked detectors of the kind (1 = highest mean AUC). The reference detectors (``reference``: ceiling,
-    floor) are shown but get no rank. A detector that is n/a on some protocols of a kind is averaged over
-    fewer of them, which ``protocols`` shows."""
+    floor) are shown but get no rank. Variants (``variant``: ablation rows and swept values of a detector
+    that also runs at its defaults) are left out; the AUC table has them. A detector that is n/a on some
+    protocols of a kind is averaged over fewer of them, which ``protocols`` shows."""
+    if "variant" in pooled:  # boards published before the column rank every label
+        pooled = pooled[~pooled["variant"].fillna(False).astype(bool)]
     if pooled.empty:
         return pd.DataFrame(columns=RANKING_COLUMNS)
     table = _pooled_intervals(pooled, ["kind", "detector"]).dropna(subset=["auc_pooled"])
@@ -222,8 +233,9 @@ def floor_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
 def best_other_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
     """Each ranked detector against the best other ranked detector of its protocol: the paired AUC gap.
 
-    The best other is the detector with the highest mean AUC over seeds on that protocol, besides this one
-    and the reference detectors (ceiling and floor rows are not ranked); so the leader's row is its margin
+    The best other is the detector with the highest mean AUC over seeds on that protocol, besides this one,
+    the reference detectors (ceiling and floor rows are not ranked) and the variants (:func:`variant_labels`:
+    a detector's own ablation rows are not its competitors); so the leader's row is its margin
     over the runner-up, and every other row the distance to the leader. Cells are paired by seed, so both
     scored the same test rollouts; the gap is the mean over seeds of AUC − best-other AUC (max-pooled) with
     a paired, stratified bootstrap 95% interval (:func:`harness.eval.paired_auc_gap`), and ``verdict`` is
@@ -234,6 +246,7 @@ def best_other_table(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFram
                "rollouts", "verdict"]
     per_cell = one_row_per_cell(cells)
     ranked = per_cell[per_cell["reference"].isna()].dropna(subset=["auc"])
+    ranked = ranked[~variant_labels(ranked)]
     if ranked.empty or rollouts.empty:
         return pd.DataFrame(columns=columns)
     by_cell = _pooled_by_cell(rollouts)

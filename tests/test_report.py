@@ -136,6 +136,14 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     assert set(alpha["rule"]) == {"fcp", "fcp-pointwise", "native"} and set(alpha.loc[alpha["rule"] == "native", "detector"]) == {"stac"}
     assert set(report.tables["ba_curves"]["progress"]) == {round(p / 10, 1) for p in range(1, 11)}
 
+    compute = report.tables["compute"].set_index("detector_id")  # a row per id, its labels summed
+    ok = [r for r in results if r.ok]
+    assert set(compute.index) == {r.detector_id for r in ok} and compute["share"].sum() == pytest.approx(1)
+    tri_info = [r for r in ok if r.detector_id == "tri-info"]
+    assert compute.loc["tri-info", "cells"] == len(tri_info)
+    assert compute.loc["tri-info", "cell_s"] == pytest.approx(sum(r.timings["cell_s"] for r in tri_info))
+    assert all(r.timings["cell_s"] >= r.timings["fit_s"] + r.timings["score_s"] for r in ok)
+    assert compute["cell_s"].is_monotonic_decreasing
     latency = report.tables["latency"].set_index("detector")  # a row per label: each swept W its own
     assert {"tri-info[window=10]", "tri-info[window=20]", "stac"} <= set(latency.index)
     assert (latency.loc[["tri-info[window=10]", "stac"], "monitor_us_median"] > 0).all()
@@ -219,6 +227,7 @@ def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):
     assert (modes.groupby(["protocol_label", "detector"])["successes"].nunique() == 1).all()
     protocol_page = (out / "protocols" / "id-a.html").read_text()
     assert "AUC by failure mode" in protocol_page and "drift" in protocol_page
+    assert "## Compute: where the run's time went" in markdown and "Compute:" not in stac_page
     cost = stac_page[stac_page.index("Cost per step"):stac_page.index("First scored step")]
     assert "stac" in cost and "tri-info" not in cost  # only its own cost rows
     assert f"<code>failbench</code> {harness.__version__}" in (out / "index.html").read_text()

@@ -263,6 +263,13 @@ class Views:
                                            "matrix set."))
             sections.append(Section("Cost per step: one online monitor update and batch scoring (µs, median "
                                     "over cells)", latency))
+            compute = self.report.tables.get("compute", pd.DataFrame())
+            if detector is None and not compute.empty:
+                sections.append(Section("Compute: where the run's time went (seconds per detector)", compute,
+                                        "Summed over each detector's ok cells, its variants included: fitting, "
+                                        "scoring, and the whole cell (every stage, in the process that ran "
+                                        "it); share is its part of all the cells' time. With several workers "
+                                        "the wall clock is shorter than the sum."))
             start = self.report.tables["scoring_start"]
             if detector is not None:
                 start = start[start["detector"] == detector]

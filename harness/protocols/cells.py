@@ -101,8 +101,10 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
 
     The cell passes through :data:`STAGES` in order; an ``n/a`` or ``error`` result names the ``stage`` that
     raised. ``provenance`` (the plugin's distribution, version and code hash, and failbench's core code hash,
-    as the cell's key holds them) is recorded in the result.
+    as the cell's key holds them) is recorded in the result, and an ok cell's ``timings`` hold its whole
+    time in this process (``cell_s``: every stage, not reading the store) beside its fit and scoring.
     """
+    started = time.perf_counter()
     result = new_result(cell, key, provenance, cell.protocol.protocol().label(rollouts))
     run = CellRun(cell, rollouts, result)
     cache = default_cache()
@@ -119,6 +121,7 @@ def run_cell(cell: Cell, rollouts: RolloutSet, key: str, provenance: dict[str, A
         result.traceback = traceback.format_exc()
         return CellOutcome(result)
     result.signal_cache = {"hits": cache.hits - lookups[0], "misses": cache.misses - lookups[1]}
+    result.timings["cell_s"] = time.perf_counter() - started
     result.status = Status.OK
     return CellOutcome(result, run.columns)
 

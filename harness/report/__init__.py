@@ -84,6 +84,7 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
         "headroom": tables.headroom_table(cells),
         "scoring_start": tables.scoring_start_table(cells),
         "latency": tables.latency_table(cells),
+        "compute": tables.compute_table(cells),
         "attribution_accuracy": tables.attribution_accuracy(rollouts),
         "attribution_confusion": tables.attribution_confusion(rollouts),
         "lead_time": tables.lead_time_table(rollouts),

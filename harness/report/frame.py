@@ -19,7 +19,7 @@ from harness.rundir import scores_path
 CELL_COLUMNS = ("cell", "protocol", "protocol_label", "kind", "ood", "detector", "detector_id", "seed", "rule",
                 "alpha", "auc", "auc_per_step", "tpr", "tnr", "balanced_accuracy", "detection_time",
                 "test_successes", "quiet_successes", "params", "first_scored_step", "floor", "floor_match",
-                "reference", "score_per_step_us", "monitor_step_us", "fit_s")
+                "reference", "score_per_step_us", "monitor_step_us", "fit_s", "score_s", "cell_s")
 #: The alarm rules a cell reports, with the result key holding each one's per-α metrics. ``fcp`` is the
 #: headline rule (the band variant of functional CP), ``fcp-pointwise`` the paper's pointwise rule.
 RULES = {"fcp": "metrics", "fcp-pointwise": "metrics_pointwise", "native": "native"}
@@ -41,7 +41,8 @@ def cells_frame(results: list[CellResult]) -> pd.DataFrame:
                                                            "detector", "detector_id", "seed", "first_scored_step",
                                                            "floor", "reference")}
         common |= {"params": result.resolved_params, "floor_match": tuple(result.floor_match),
-                   **{name: result.timings.get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s")}}
+                   **{name: result.timings.get(name) for name in ("score_per_step_us", "monitor_step_us", "fit_s",
+                                                                   "score_s", "cell_s")}}
         for rule, key in RULES.items():
             for alpha, values in (getattr(result, key) or {}).items():
                 curve = {f"ba@{point}": value for point, value in values["ba_vs_progress"].items()}

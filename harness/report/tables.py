@@ -360,6 +360,26 @@ def latency_table(cells: pd.DataFrame) -> pd.DataFrame:
                        batch_us_median=("score_per_step_us", "median"), n=("cell", "count")).reset_index()
 
 
+#: The columns of :func:`compute_table`.
+COMPUTE_COLUMNS = ["detector_id", "cells", "fit_s", "score_s", "cell_s", "share"]
+
+
+def compute_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Where a run's compute goes: per detector id (its variants and sweeps included), the ok cells and the
+    seconds they spent fitting, scoring and in all (``cell_s``: every stage of the cell), and ``share``, its
+    part of all the cells' time; the costliest first. Cells run before ``cell_s`` was recorded count their
+    fit and scoring only."""
+    per_cell = one_row_per_cell(cells)
+    if per_cell.empty:
+        return pd.DataFrame(columns=COMPUTE_COLUMNS)
+    per_cell = per_cell.assign(cell_s=per_cell["cell_s"].fillna(per_cell["fit_s"].fillna(0)
+                                                                + per_cell["score_s"].fillna(0)))
+    table = per_cell.groupby("detector_id").agg(cells=("cell", "count"), fit_s=("fit_s", "sum"),
+                                                score_s=("score_s", "sum"), cell_s=("cell_s", "sum"))
+    table["share"] = table["cell_s"] / table["cell_s"].sum()
+    return table.sort_values("cell_s", ascending=False).reset_index()[COMPUTE_COLUMNS]
+
+
 def _attributed(rollouts: pd.DataFrame) -> pd.DataFrame:
     if rollouts.empty or "diagnosed_mode" not in rollouts:
         return pd.DataFrame(columns=["detector", "failure_mode", "diagnosed_mode"])

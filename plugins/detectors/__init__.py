@@ -115,8 +115,7 @@ def _baselines() -> list[PluginSpec]:
     specs += [
         PluginSpec("oracle", f"{references}:OracleDetector", requires=("obs_state",), dependencies=_DEPS,
                    reference="ceiling",
-                   summary="ceiling, not deployable: one GRU over the privileged state (obs_state: object and goal "
-                           "poses)"),
+                   summary="ceiling, not deployable: one GRU over the privileged obs_state (arm, object, goal)"),
         PluginSpec("chance", f"{references}:ChanceDetector", requires=("actions",), reference="floor",
                    summary="floor: i.i.d. uniform scores seeded per episode, no information"),
     ]

@@ -143,7 +143,7 @@ def test_report_writes_every_table_and_figure(run, tmp_path):
     assert compute.loc["tri-info", "cells"] == len(tri_info)
     assert compute.loc["tri-info", "cell_s"] == pytest.approx(sum(r.timings["cell_s"] for r in tri_info))
     assert all(r.timings["cell_s"] >= r.timings["fit_s"] + r.timings["score_s"] for r in ok)
-    assert compute["cell_s"].is_monotonic_decreasing
+    assert compute["cell_s"].is_monotonic_decreasing and compute["share"].dtype == float
     latency = report.tables["latency"].set_index("detector")  # a row per label: each swept W its own
     assert {"tri-info[window=10]", "tri-info[window=20]", "stac"} <= set(latency.index)
     assert (latency.loc[["tri-info[window=10]", "stac"], "monitor_us_median"] > 0).all()

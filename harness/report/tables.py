@@ -372,8 +372,10 @@ def compute_table(cells: pd.DataFrame) -> pd.DataFrame:
     per_cell = one_row_per_cell(cells)
     if per_cell.empty:
         return pd.DataFrame(columns=COMPUTE_COLUMNS)
-    per_cell = per_cell.assign(cell_s=per_cell["cell_s"].fillna(per_cell["fit_s"].fillna(0)
-                                                                + per_cell["score_s"].fillna(0)))
+    seconds = per_cell[["fit_s", "score_s", "cell_s"]].astype(float)  # None where a cell did not record one
+    per_cell = per_cell.assign(fit_s=seconds["fit_s"], score_s=seconds["score_s"],
+                               cell_s=seconds["cell_s"].fillna(seconds["fit_s"].fillna(0)
+                                                               + seconds["score_s"].fillna(0)))
     table = per_cell.groupby("detector_id").agg(cells=("cell", "count"), fit_s=("fit_s", "sum"),
                                                 score_s=("score_s", "sum"), cell_s=("cell_s", "sum"))
     table["share"] = table["cell_s"] / table["cell_s"].sum()

@@ -21,7 +21,11 @@ held-out rollouts by max-pooled AUC (``fusion="select"``'s rule) and by per-step
   candidate the held-out rollouts prefer (ties: the order above), refitted on all training rollouts;
   ``..., subset``: the same choice without the refit.
 
-Each row carries the held-out AUC and loss of its candidate (``--pickle`` keeps the held-out max-pooled scores
+With ``--folds K`` (K ≥ 2) the choice is also made on out-of-fold scores: the training rollouts in K
+stratified folds, each fold scored by the members fitted on the other K − 1, so every training rollout is
+held out once and the choice reads all of them instead of a quarter (``selected by K-fold auc``, refitted
+on all training rollouts like the others; about K · (K − 1) / K times the members' fitting of the held-out
+quarter's choice). Each row carries the held-out AUC and loss of its candidate (``--pickle`` keeps the held-out max-pooled scores
 too) and, for the selected rows, which it chose. ``synthetic`` in place of a matrix runs the planted failures of
 ``tests/test_tri_info.py`` (seed 0 is that test's set).
 """
@@ -45,7 +49,31 @@ from harness.eval.metrics import max_pooled
 CANDIDATES = ("late", "late+joint", "joint")  # harness.detect.pipeline.FUSIONS, in its order
 
 
-def split_rows(protocol: str, seed: int, train: Any, test: Any, fraction: float,
+def stratified_folds(labels: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
+    """``folds`` disjoint sets of rollout rows covering every rollout, each class dealt out evenly, drawn with
+    ``seed``."""
+    rng = np.random.default_rng(seed)
+    dealt: list[list[int]] = [[] for _ in range(folds)]
+    for value in np.unique(labels):
+        for index, row in enumerate(rng.permutation(np.flatnonzero(labels == value))):
+            dealt[index % folds].append(int(row))
+    return [np.sort(np.array(rows, dtype=int)) for rows in dealt]
+
+
+def cross_fitted_aucs(full: Any, z_train: list[np.ndarray], labels: np.ndarray, folds: int,
+                      seed: int) -> dict[str, float]:
+    """Each candidate's max-pooled AUC on out-of-fold scores: every fold scored by the members fitted on the
+    other folds (the same GRU seed as the held-out quarter's members)."""
+    out_of_fold: list[Any] = [None] * len(labels)
+    for held in stratified_folds(labels, folds, seed):
+        kept = np.setdiff1d(np.arange(len(labels)), held)
+        model = copy.copy(full).fit_grus([z_train[i] for i in kept], labels[kept], seed=seed)
+        for row, probabilities in zip(held, model._probabilities([z_train[i] for i in held])):
+            out_of_fold[row] = probabilities
+    return {name: auc_max_pooled(full._mean_of(out_of_fold, full.members_of(name)), labels) for name in CANDIDATES}
+
+
+def split_rows(protocol: str, seed: int, train: Any, test: Any, fraction: float, folds: int = 0,
                **params: Any) -> list[dict[str, Any]]:
     """The module docstring's rows for one split; ``params`` are tri-info parameters besides its defaults."""
     rows = []
@@ -72,6 +100,13 @@ def split_rows(protocol: str, seed: int, train: Any, test: Any, fraction: float,
                        ("loss", min(CANDIDATES, key=lambda c: validation[c][1]))):
         for label, source in ((f"selected by {rule}", best), (f"selected by {rule}, subset", f"{best}, subset")):
             rows.append({**by_label[source], "detector": label, "chose": best})
+    if folds >= 2:
+        crossed = cross_fitted_aucs(full, z_train, train_labels, folds, seed)
+        best = max(CANDIDATES, key=lambda c: crossed[c])
+        rows.append({**by_label[best], "detector": f"selected by {folds}-fold auc", "chose": best,
+                     "val_auc": crossed[best], "val_loss": np.nan})
+        print(f"{protocol} seed {seed}: {folds}-fold " + ", ".join(f"{c} {a:.3f}" for c, a in crossed.items())
+              + f" -> {best} {by_label[best]['auc']:.3f}", flush=True)
     print(f"{protocol} seed {seed}: " + ", ".join(f"{r['detector']} {r['auc']:.3f}" for r in rows)
           + " | validation " + ", ".join(f"{c} {a:.3f}/{l:.3f}" for c, (a, l) in validation.items()), flush=True)
     return rows
@@ -94,6 +129,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--protocol", action="append", help="an in-domain protocol's name (default: all of them)")
     parser.add_argument("--validation", type=float, default=0.25, help="held-out fraction of the training rollouts")
+    parser.add_argument("--folds", type=int, default=0, help="also choose on out-of-fold scores over K folds")
     parser.add_argument("--out", help="CSV of the per-seed rows")
     parser.add_argument("--pickle", help="the rows with their max-pooled scores and labels, for other rules")
     args = parser.parse_args()
@@ -101,7 +137,7 @@ def main() -> None:
         splits, params = synthetic_splits(args.seeds), {"projection": "pca"}
     else:
         splits, params = in_domain_splits(args.matrix, args.seeds, args.protocol), {}
-    rows = pd.DataFrame([row for split in splits for row in split_rows(*split, args.validation, **params)])
+    rows = pd.DataFrame([row for split in splits for row in split_rows(*split, args.validation, args.folds, **params)])
     if args.out:
         rows.drop(columns=["scores", "labels", "val_scores", "val_labels"]).to_csv(args.out, index=False)
     if args.pickle:

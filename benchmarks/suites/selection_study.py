@@ -24,9 +24,10 @@ held-out rollouts by max-pooled AUC (``fusion="select"``'s rule) and by per-step
 With ``--folds K`` (K ≥ 2) the choice is also made on out-of-fold scores: the training rollouts in K
 stratified folds, each fold scored by the members fitted on the other K − 1, so every training rollout is
 held out once and the choice reads all of them instead of a quarter (``selected by K-fold auc``, refitted
-on all training rollouts like the others; about K · (K − 1) / K times the members' fitting of the held-out
-quarter's choice). Each row carries the held-out AUC and loss of its candidate (``--pickle`` keeps the held-out max-pooled scores
-too) and, for the selected rows, which it chose. ``synthetic`` in place of a matrix runs the planted failures of
+on all training rollouts like the others). Its members' fitting is K folds on (K − 1) / K of the rollouts,
+4 (K − 1) / 3 times the held-out quarter's (four members on three quarters). Each row carries the held-out
+AUC and loss of its candidate (``--pickle`` keeps the held-out max-pooled scores too) and, for the selected
+rows, which it chose. ``synthetic`` in place of a matrix runs the planted failures of
 ``tests/test_tri_info.py`` (seed 0 is that test's set).
 """
 

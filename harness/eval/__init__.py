@@ -48,7 +48,8 @@ __all__ = [
     "alarm_stats",
     "alpha_table", "auc_max_pooled", "auc_per_step", "balanced_accuracy_vs_progress", "binary_auc", "bootstrap_ci",
     "calibration_check", "evaluate", "first_scored_progress", "first_scored_step", "max_pooled", "mean_std",
-    "paired_auc_gap", "per_step_log_loss", "pooled_auc", "task_min_lengths", "truncate_to_task_min_length", "unscored_count",
+    "paired_auc_gap", "per_step_log_loss", "pooled_auc", "task_min_lengths", "truncate_to_task_min_length",
+    "unscored_count",
 ]
 
 

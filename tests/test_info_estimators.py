@@ -35,8 +35,9 @@ def reference_mi(x, y, k):
 
 
 @pytest.mark.parametrize(("n", "dx", "dy", "k"), [(30, 1, 1, 5), (29, 7, 7, 5), (60, 3, 2, 3), (200, 2, 5, 8),
-                                                    (12, 4, 1, 1)])
+                                                    (12, 4, 1, 1), (40, 2, 2, 7)])
 def test_agrees_with_plain_reference_to_1e_10(n, dx, dy, k):
+    """k = 7 is the largest the neighbour search keeps in registers, k = 8 the general path."""
     rng = np.random.default_rng(n * 100 + dx)
     x = rng.normal(size=(n, dx))
     y = x[:, :1] * 0.5 + rng.normal(size=(n, dy))

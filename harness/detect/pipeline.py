@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import abc
 import copy
+import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Self
+from typing import Any, NamedTuple, Self
 
 import numpy as np
 
@@ -38,9 +38,9 @@ JOINT = "joint"
 FUSIONS = ("late", "late+joint", "joint", "select")
 
 
-@dataclass(frozen=True, slots=True)
-class StepResult:
-    """What an online monitor reports after each step.
+class StepResult(NamedTuple):
+    """What an online monitor reports after each step (a named tuple: immutable, and cheap to build in a
+    control loop).
 
     ``p_fail`` is the fused mean probability of failure, ``score`` its
     z-normalised value (what :meth:`Detector.score` returns and the threshold
@@ -57,10 +57,14 @@ class StepResult:
     threshold: float
     alarm: bool
     alarmed: bool
-    names: tuple[str, ...] = field(repr=False)
-    z: np.ndarray = field(repr=False)
-    progress: float | None = field(repr=False)
-    diagnoser: ModeDiagnoser | None = field(repr=False)
+    names: tuple[str, ...]
+    z: np.ndarray
+    progress: float | None
+    diagnoser: ModeDiagnoser | None
+
+    def __repr__(self) -> str:
+        return (f"StepResult(p_fail={self.p_fail!r}, score={self.score!r}, threshold={self.threshold!r}, "
+                f"alarm={self.alarm!r}, alarmed={self.alarmed!r})")
 
     @property
     def signals(self) -> dict[str, float]:
@@ -349,11 +353,15 @@ class SignalMonitor:
         self._diagnoser: ModeDiagnoser | None = getattr(detector, "diagnoser_", None)
         self.horizon = horizon
         cp: FunctionalCP | None = getattr(detector, "cp_", None)
-        self._progress = self._thresholds = self._bounds = None
+        # Python lists of floats: a step indexes them and compares plain floats, with no NumPy scalars.
+        self._progress: list[float] | None = None
+        self._thresholds: list[float] | None = None
+        self._bounds: list[float] | None = None
         if horizon and horizon > 1:
-            self._progress = np.minimum(np.arange(horizon) / (horizon - 1), 1.0)
+            progress = np.minimum(np.arange(horizon) / (horizon - 1), 1.0)
+            self._progress = progress.tolist()
             if cp is not None:
-                self._thresholds, self._bounds = cp.threshold(self._progress), cp.alarm_bound(self._progress)
+                self._thresholds, self._bounds = cp.threshold(progress).tolist(), cp.alarm_bound(progress).tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -375,19 +383,18 @@ class SignalMonitor:
         p_fail = self._grus.step_scaled(self._stream.update(record, extra), self._center, self._scale, self._clip,
                                         self._members, z)
         score = (p_fail - self._mean) / self._std
-        progress = threshold = None
+        progress = None
+        threshold = math.nan
         alarm = False
         if self._progress is not None:
             at = min(self._t, len(self._progress) - 1)
-            progress = float(self._progress[at])
+            progress = self._progress[at]
             if self._bounds is not None:
-                threshold = float(self._thresholds[at])
-                alarm = bool(score > self._bounds[at])
+                threshold = self._thresholds[at]
+                alarm = score > self._bounds[at]
         self._alarmed |= alarm
         self._t += 1
-        return StepResult(p_fail=p_fail, score=score, threshold=np.nan if threshold is None else threshold,
-                          alarm=alarm, alarmed=self._alarmed, names=self._names, z=z, progress=progress,
-                          diagnoser=self._diagnoser)
+        return StepResult(p_fail, score, threshold, alarm, self._alarmed, self._names, z, progress, self._diagnoser)
 
 
 def resolve_source(requested: str | None, names: Mapping[str, str]) -> str:

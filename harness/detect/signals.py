@@ -198,9 +198,12 @@ class StreamingSignals:
         self._estimators.reset()
 
     def update(self, record: StepRecord, extra: dict[str, np.ndarray]) -> np.ndarray:
-        missing = [name for name in self._extra_fields if name not in extra]
-        if missing:
-            raise ValueError(f"the projection also needs {missing} at every step; pass them as keywords to step()")
-        rows = [np.reshape(record.state_emb if name == "state_emb" else extra[name], (1, -1)) for name in self._fields]
-        state, action = self._projection.project(rows, np.reshape(record.action_emb, (1, -1)))
+        if self._extra_fields:
+            missing = [name for name in self._extra_fields if name not in extra]
+            if missing:
+                raise ValueError(f"the projection also needs {missing} at every step; pass them as keywords to "
+                                 "step()")
+        rows = [np.asarray(record.state_emb if name == "state_emb" else extra[name]).reshape(1, -1)
+                for name in self._fields]
+        state, action = self._projection.project(rows, np.asarray(record.action_emb).reshape(1, -1))
         return self._estimators.update(state[0], action[0])

@@ -124,21 +124,36 @@ def _window_spaces(band_s: np.ndarray, band_a: np.ndarray, start: int, n: int, s
     return spaces
 
 
-@numba.njit(**_JIT)
-def estimate(dx: np.ndarray, dy: np.ndarray, kind: int, m: int, k: int, entropy_dim: int,
-             psi: np.ndarray) -> tuple[float, bool]:
-    """Kozachenko-Leonenko entropy of x, or KSG (algorithm 1) mutual information of x and y, over m samples.
+#: Largest k whose neighbour search keeps the k + 1 nearest distances in registers (:func:`_kth_joint_distances`).
+REGISTER_K = 7
 
-    ``dx`` and ``dy`` are the (symmetric) max-norm distance matrices of the
-    two spaces; for an entropy pass ``dx`` twice. Returns ``(value, tied)``;
-    ``tied`` means some k-th neighbour distance was zero and the value is
-    meaningless (the caller retries with jitter).
+
+@numba.njit(**_JIT)
+def _kth_joint_distances(dx: np.ndarray, dy: np.ndarray, m: int, k: int) -> np.ndarray:
+    """Each of the m points' k-th neighbour distance in the joint space ``max(dx, dy)`` (itself, at 0, counted
+    as the 0-th), an exact selection: every order of comparisons gives the same values.
+
+    Up to :data:`REGISTER_K` the k + 1 smallest distances of a point are held in eight scalars, sorted by
+    compare-exchange as its row is read (the matrices are symmetric, so a row is a column): no memory
+    traffic and one dependency chain per point, twice as fast as the general path, which keeps them in a
+    (k + 1, m) array.
     """
-    # best[p, i]: the k + 1 smallest joint distances of point i, itself (0) included, kept sorted by
-    # branch-free compare-exchange; best[k, i] is its k-th neighbour distance. The loops run over the
-    # points i innermost, so that the compiler processes several points per vector instruction (the
-    # matrices are symmetric, so column j is read as the contiguous row j). Every sum below runs over i
-    # in order, so the results do not depend on this layout.
+    radius = np.empty(m)
+    if k <= REGISTER_K:
+        for i in range(m):
+            b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.inf
+            for j in range(m):
+                value = max(dx[i, j], dy[i, j])
+                b0, value = min(b0, value), max(b0, value)
+                b1, value = min(b1, value), max(b1, value)
+                b2, value = min(b2, value), max(b2, value)
+                b3, value = min(b3, value), max(b3, value)
+                b4, value = min(b4, value), max(b4, value)
+                b5, value = min(b5, value), max(b5, value)
+                b6, value = min(b6, value), max(b6, value)
+                b7 = min(b7, value)
+            radius[i] = (b0, b1, b2, b3, b4, b5, b6, b7)[k]
+        return radius
     best = np.full((k + 1, m), np.inf)
     value = np.empty(m)
     for j in range(m):
@@ -149,7 +164,21 @@ def estimate(dx: np.ndarray, dy: np.ndarray, kind: int, m: int, k: int, entropy_
                 smaller = min(best[p, i], value[i])
                 value[i] = max(best[p, i], value[i])
                 best[p, i] = smaller
-    radius = best[k]
+    radius[:] = best[k]
+    return radius
+
+
+@numba.njit(**_JIT)
+def estimate(dx: np.ndarray, dy: np.ndarray, kind: int, m: int, k: int, entropy_dim: int,
+             psi: np.ndarray) -> tuple[float, bool]:
+    """Kozachenko-Leonenko entropy of x, or KSG (algorithm 1) mutual information of x and y, over m samples.
+
+    ``dx`` and ``dy`` are the (symmetric) max-norm distance matrices of the
+    two spaces; for an entropy pass ``dx`` twice. Returns ``(value, tied)``;
+    ``tied`` means some k-th neighbour distance was zero and the value is
+    meaningless (the caller retries with jitter).
+    """
+    radius = _kth_joint_distances(dx, dy, m, k)
     for i in range(m):
         if radius[i] == 0.0:
             return 0.0, True

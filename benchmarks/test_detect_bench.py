@@ -9,6 +9,11 @@ Run on one core: ``OMP_NUM_THREADS=1 taskset -c 1 .venv/bin/python -m pytest ben
   ``fusion="select"`` can choose (pinned here, since what the selection picks depends on the data):
   ``late`` (the paper's three GRUs), ``joint`` (one GRU reading the three signals) and ``late+joint``
   (four). Goal (set for the paper's three GRUs): <= 100 us with the VAE, <= 60 us without a projection.
+* ``monitor-floor``: the part of a monitor step that no code change removes at these sizes: reading the
+  float32 weights it multiplies by (the fused GRUs' recurrent and head matrices, the VAE's encoders; 2.75 MB
+  for ``late`` without a projection, 4.35 MB with the VAE) once, through the step's own matrix-vector kernel.
+  They exceed a core's L2 cache (1 MB here), so this is the L3 cache's bandwidth; a step's median over
+  this floor is what the estimators, the gates and Python add.
 * ``act-step``: one ``policy.act(obs)`` of a default-size LeRobot ACT (dim_model 256, chunk 20), queried
   every step with temporal ensembling (the collection default), on PyBullet pick: the reference the
   monitor is compared to (goal: the monitor costs at most a fifth of it).
@@ -27,6 +32,7 @@ import numpy as np
 import pytest
 
 import harness
+from harness import simd
 from harness.data.synthetic import make_synthetic_rollouts
 from harness.detect.gru import SignalGRU
 from plugins.detectors.info import TriInfoDetector
@@ -60,6 +66,38 @@ def test_monitor_step(benchmark, projection, embedding, fusion):
 
     result = benchmark.pedantic(step, rounds=5000, iterations=1, warmup_rounds=100)
     assert np.isfinite(result.score)
+
+
+def _streamed_weights(detector: TriInfoDetector) -> int:
+    """float32 values of the matrices one monitor step reads: the fused GRUs' recurrent and first head layers
+    and, with a VAE, the encoders' layers (the decoders are not used online). At hidden 256 they exceed a
+    core's L2 cache, so each step streams them from L3."""
+    total = 0
+    for name in detector.fused_members:
+        model = detector.grus_[name].model_
+        total += model.gru.weight_hh_l0.numel() + model.head[0].weight.numel()
+    for projection in detector.signals_.projections.values():
+        if hasattr(projection, "action_model_"):
+            encoders = [projection.action_model_.encoder, projection.action_model_.mean,
+                        projection.state_model_.branches, projection.state_model_.fuse, projection.state_model_.mean]
+            total += sum(p.numel() for module in encoders for p in module.parameters() if p.dim() == 2)
+    return total
+
+
+@pytest.mark.benchmark(group="monitor-floor")
+@pytest.mark.parametrize("fusion", ["late", "joint", "late+joint"])
+@pytest.mark.parametrize(("projection", "embedding"), [("none", 7), ("vae", 256)])
+def test_monitor_weight_floor(benchmark, projection, embedding, fusion):
+    """The memory floor of ``monitor-step``: one pass of :func:`harness.simd.matvec` over as many float32
+    weights as the step reads, laid out as one matrix (the same product the step's kernels run)."""
+    detector, _ = _fitted(projection, embedding, fusion)
+    values = _streamed_weights(detector)
+    rows = -(-values // 256)
+    weights = np.random.default_rng(0).random((rows, 256), dtype=np.float32)
+    vector, out = np.ones(256, dtype=np.float32), np.empty(rows, dtype=np.float32)
+    benchmark.extra_info["weight_mb"] = round(weights.nbytes / 1e6, 2)
+    benchmark.pedantic(simd.matvec, args=(weights, vector, out), rounds=5000, iterations=1, warmup_rounds=100)
+    assert np.isclose(out[0], weights[0].sum(dtype=np.float64), rtol=1e-4)
 
 
 @pytest.mark.benchmark(group="act-step")

@@ -424,6 +424,24 @@ def test_comparing_two_reports_lines_up_auc_and_tnr_per_detector_and_protocol(ru
         compare(tmp_path, tmp_path / "r")
 
 
+def test_findings_pairs_each_swept_window_and_k_with_the_default_at_the_other_held():
+    """A k sweep at the default W pairs each k with the triplet at the most common k (5) and the same W; the W
+    sweep pairs only with the default W at the same k; a single-metric GRU is in neither."""
+    findings = _suite_script("findings")
+    triplet = ",".join(TRIPLET)
+    cells = pd.DataFrame([
+        {"detector": "tri-info[window=10]", "model": "GRU", "metrics": triplet, "window": 10, "k": 5},
+        {"detector": "tri-info[window=30]", "model": "GRU", "metrics": triplet, "window": 30, "k": 5},
+        {"detector": "tri-info[k=10]", "model": "GRU", "metrics": triplet, "window": 30, "k": 10},
+        {"detector": "tri-info[k=3]", "model": "GRU", "metrics": triplet, "window": 30, "k": 3},
+        {"detector": "gru h_a", "model": "GRU", "metrics": "h_a", "window": 30, "k": 5},
+    ])
+    pairs = findings.comparison_pairs(cells)
+    assert pairs["W against the default W"] == [("tri-info[window=10]", "tri-info[window=30]")]
+    assert pairs["k against the default k"] == [("tri-info[k=3]", "tri-info[window=30]"),
+                                                ("tri-info[k=10]", "tri-info[window=30]")]
+
+
 def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run, capsys):
     """benchmarks/suites/findings.py reads the comparisons' pairs from the cells' parameters (the h_a GRU with
     the h_a LogReg; the triplet at W = 20 against the most common W, 10) and prints each with its interval."""
@@ -433,7 +451,8 @@ def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run,
     results = read_results(run)
     pairs = findings.comparison_pairs(findings.signal_cells(findings.cells_frame(results)))
     assert pairs == {"GRU against LogReg": [("gru[h_a]", "logreg[h_a]")], "triplet against all eight": [],
-                     "W against the default W": [("tri-info[window=20]", "tri-info[window=10]")]}
+                     "W against the default W": [("tri-info[window=20]", "tri-info[window=10]")],
+                     "k against the default k": []}
     findings.main(str(run))
     printed = capsys.readouterr().out
     paired = printed.split("### Paired: GRU against LogReg, max-pooled")[1].split("###")[0]

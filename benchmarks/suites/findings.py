@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/suites/findings.py runs/v1/run
 
-Prints Markdown: single-metric GRU against LogReg, the triplet against all eight metrics, the W sweep, and
+Prints Markdown: single-metric GRU against LogReg, the triplet against all eight metrics, the W and k sweeps, and
 every default detector's mean AUC per protocol kind and out of distribution (ranked), then Tri-Info against
 the best other detector on each out-of-distribution protocol. Means are AUC means over seeds and protocols,
 read from the run's cells with the report's own tables; each comparison is followed by its paired gaps per
@@ -48,13 +48,16 @@ def triplet_against_all_eight(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return chosen.pivot_table(index="group", columns="setting", values="auc_mean").reindex(columns=["ID", "OOD"])
 
 
-def window_sweep(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
-    """The triplet's AUC against W per protocol, and their mean; empty when the run has no W sweep."""
-    sweep = tables["sensitivity_window"]
+def parameter_sweep(tables: dict[str, pd.DataFrame], parameter: str) -> pd.DataFrame:
+    """The triplet's AUC against ``parameter`` (``window`` or ``k``, the other held at its default) per
+    protocol, and their mean; empty when the run does not sweep it."""
+    sweep = tables.get(f"sensitivity_{parameter}", pd.DataFrame())
+    if sweep.empty:
+        return pd.DataFrame()
     sweep = sweep[sweep["metrics"] == ",".join(TRIPLET)]
     if sweep.empty:
         return pd.DataFrame()
-    wide = sweep.pivot_table(index="protocol_label", columns="window", values="auc_mean")
+    wide = sweep.pivot_table(index="protocol_label", columns=parameter, values="auc_mean")
     wide.loc["mean"] = wide.mean()
     return wide
 
@@ -92,7 +95,7 @@ def signal_cells(cells: pd.DataFrame) -> pd.DataFrame:
 def comparison_pairs(cells: pd.DataFrame) -> dict[str, list[tuple[str, str]]]:
     """The (detector label, other label) pairs behind each ablation comparison, from the cells' parameters:
     each metric's GRU against its LogReg, the triplet against all eight at the same W and k, and the triplet
-    at each W against the triplet at the run's most common W (the default)."""
+    at each W (each k) against the triplet at the run's most common W (k), the default."""
     labels = cells.drop_duplicates("detector")
     gru, logreg = labels[labels["model"] == "GRU"], labels[labels["model"] == "LogReg"]
     single = gru[gru["metrics"].map(lambda m: bool(m) and "," not in m)]
@@ -102,11 +105,19 @@ def comparison_pairs(cells: pd.DataFrame) -> dict[str, list[tuple[str, str]]]:
     triplets, eights = groups[groups["group"] == "triplet"], groups[groups["group"] == "all eight"]
     sets = [(triplet.detector, eight.detector) for triplet in triplets.itertuples() for eight in eights.itertuples()
             if (triplet.window, triplet.k) == (eight.window, eight.k)]
-    default_window = gru["window"].mode()
-    at_default = triplets[triplets["window"] == default_window.iloc[0]] if len(default_window) else triplets[:0]
-    windows = [(swept.detector, default.detector) for swept in triplets.sort_values("window").itertuples()
-               for default in at_default.itertuples() if swept.window != default.window and swept.k == default.k]
-    return {"GRU against LogReg": versus, "triplet against all eight": sets, "W against the default W": windows}
+    return {"GRU against LogReg": versus, "triplet against all eight": sets,
+            "W against the default W": _against_default(triplets, gru, "window", "k"),
+            "k against the default k": _against_default(triplets, gru, "k", "window")}
+
+
+def _against_default(triplets: pd.DataFrame, gru: pd.DataFrame, parameter: str, held: str) -> list[tuple[str, str]]:
+    """Each triplet at another value of ``parameter`` against the triplet at the run's most common value (the
+    default), at the same value of ``held``."""
+    default = gru[parameter].mode()
+    at_default = triplets[triplets[parameter] == default.iloc[0]] if len(default) else triplets[:0]
+    return [(swept.detector, base.detector) for swept in triplets.sort_values(parameter).itertuples()
+            for base in at_default.itertuples()
+            if getattr(swept, parameter) != getattr(base, parameter) and getattr(swept, held) == getattr(base, held)]
 
 
 def transfer_gaps(tables: dict[str, pd.DataFrame], results: list[CellResult]) -> pd.DataFrame:
@@ -128,8 +139,10 @@ def main(run_dir: str) -> None:
         ("Paired: GRU against LogReg, max-pooled", gaps["GRU against LogReg"]),
         ("Triplet against all eight (AUC)", triplet_against_all_eight(tables)),
         ("Paired: triplet against all eight", gaps["triplet against all eight"]),
-        ("W sweep of the triplet (AUC)", window_sweep(tables)),
+        ("W sweep of the triplet (AUC)", parameter_sweep(tables, "window")),
         ("Paired: each W against the default W", gaps["W against the default W"]),
+        ("k sweep of the triplet (AUC)", parameter_sweep(tables, "k")),
+        ("Paired: each k against the default k", gaps["k against the default k"]),
         ("Default detectors by protocol kind (AUC)", detectors_by_protocol_kind(every_cell)),
         ("Paired: tri-info against the best other detector, out of distribution", transfer_gaps(tables, results)),
     ]

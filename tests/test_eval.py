@@ -47,6 +47,33 @@ def test_bootstrap_ci_brackets_the_statistic_and_is_seeded():
     assert mean_std([1.0, 3.0, np.nan]) == (2.0, 1.0)
 
 
+def test_each_bootstrap_auc_is_the_rank_sum_auc_of_its_resample_exactly():
+    """The bootstrap counts each resample's draws instead of ranking it; every resample's AUC must still be the
+    Mann–Whitney rank-sum AUC of the rollouts it drew (ties half, to the last bit), and NaN where it drew a
+    NaN score."""
+    from scipy.stats import rankdata
+
+    from harness.eval.metrics import Draws, _auc_of_draws, _draw_counts
+
+    rng = np.random.default_rng(3)
+    for n, tied, unscored in ((6, True, False), (57, True, True), (120, False, True)):
+        labels = rng.integers(0, 2, n)
+        labels[:2] = [0, 1]
+        scores = rng.integers(0, 4, n).astype(float) if tied else rng.normal(size=n)
+        if unscored:
+            scores[rng.integers(0, n)] = np.nan
+        negatives, positives = np.flatnonzero(labels == 0), np.flatnonzero(labels == 1)
+        drawn_negatives = rng.choice(len(negatives), (200, len(negatives)))
+        drawn_positives = rng.choice(len(positives), (200, len(positives)))
+        draws = Draws(negatives, positives, _draw_counts(drawn_negatives, len(negatives)),
+                      _draw_counts(drawn_positives, len(positives)))
+        ranks = rankdata(np.hstack([scores[negatives][drawn_negatives], scores[positives][drawn_positives]]), axis=1)
+        p, q = len(positives), len(negatives)
+        expected = (ranks[:, q:].sum(axis=1) - p * (p + 1) / 2) / (p * q)
+        np.testing.assert_array_equal(_auc_of_draws(scores, draws), expected)
+        assert np.isnan(expected).any() == unscored
+
+
 def test_length_leakage_truncation():
     lengths = task_min_lengths([50, 30, 80], ["a", "a", "b"])
     assert lengths == {"a": 30, "b": 80}

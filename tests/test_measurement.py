@@ -212,7 +212,7 @@ def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     floor's only entry, so it has no floor to be judged by."""
     import pandas as pd
 
-    from harness.report.tables import floor_table
+    from harness.report.tables import floor_table, with_pooled
 
     rng = np.random.default_rng(1)
     cells, rollouts = [], []
@@ -234,6 +234,11 @@ def test_floor_table_pairs_each_seed_with_the_floor_on_the_same_rollouts():
     row = table.iloc[0]
     assert row["detector"] == "det" and row["floor"] == "det-floor" and row["n"] == 2 and row["rollouts"] == 100
     assert row["gap_high"] < 0 and row["verdict"] == "below" and bool(row["below_floor"])
+    # A report pools once (with_pooled) and hands the pooled frame to every table: the same table, and the
+    # pooled scores are the maxima over the scored steps (99.0, past scored_length, is cut off).
+    pooled = with_pooled(pd.DataFrame(rollouts))
+    assert with_pooled(pooled) is pooled and pooled["pooled"].max() < 99.0
+    pd.testing.assert_frame_equal(floor_table(pd.DataFrame(cells), pooled), table)
 
 
 def test_paired_gaps_compare_named_labels_per_protocol_where_both_ran():

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -237,9 +237,7 @@ def paired_auc_gap(groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], 
     """
     point, low, high, rollouts = _mean_over_groups(
         [((_floats(first), _floats(second)), labels) for first, second, labels in groups],
-        lambda scores, rows, positives: _auc_of_rows(scores[0], rows, positives) - _auc_of_rows(scores[1], rows,
-                                                                                                positives),
-        n_boot, seed, level)
+        lambda scores, draws: _auc_of_draws(scores[0], draws) - _auc_of_draws(scores[1], draws), n_boot, seed, level)
     return PairedGap(point, low, high, rollouts)
 
 
@@ -261,17 +259,16 @@ def pooled_auc(groups: Sequence[tuple[np.ndarray, np.ndarray]], *, n_boot: int =
     AUC, with a stratified bootstrap interval: each resample draws every group's successes and failures with
     replacement and takes the mean of the groups' AUCs. Groups with one class only are left out."""
     usable = [(_floats(scores), labels) for scores, labels in groups if len(np.unique(labels)) == 2]
-    point, low, high, rollouts = _mean_over_groups(usable, lambda scores, rows, positives: _auc_of_rows(
-        scores, rows, positives), n_boot, seed, level)
+    point, low, high, rollouts = _mean_over_groups(usable, _auc_of_draws, n_boot, seed, level)
     return PooledAUC(point, low, high, rollouts, len(usable))
 
 
 def _mean_over_groups(groups: Sequence[tuple[Any, np.ndarray]],
-                      statistic: Callable[[Any, np.ndarray, int], np.ndarray], n_boot: int, seed: int,
+                      statistic: Callable[[Any, Draws], np.ndarray], n_boot: int, seed: int,
                       level: float) -> tuple[float, float, float, int]:
-    """``statistic(scores, rows, positives)`` of every group on its rollouts and on ``n_boot`` stratified
-    resamples of them (rows of rollout indices, the last ``positives`` failures); the mean over groups, its
-    percentile interval and the number of rollouts. Groups with one class only are skipped."""
+    """``statistic(scores, draws)`` of every group on its rollouts and on ``n_boot`` stratified resamples of
+    them (:class:`Draws`); the mean over groups, its percentile interval and the number of rollouts. Groups
+    with one class only are skipped."""
     rng = np.random.default_rng(seed)
     point, resampled, rollouts = [], [], 0
     for scores, labels in groups:
@@ -280,11 +277,13 @@ def _mean_over_groups(groups: Sequence[tuple[Any, np.ndarray]],
         if len(negatives) == 0 or len(positives) == 0:
             continue
         rollouts += len(labels)
-        rows = np.hstack([negatives, positives])[None, :]
-        draws = np.hstack([rng.choice(negatives, (n_boot, len(negatives))),
-                           rng.choice(positives, (n_boot, len(positives)))])
-        point.append(statistic(scores, rows, len(positives))[0])
-        resampled.append(statistic(scores, draws, len(positives)))
+        point.append(statistic(scores, Draws(negatives, positives, np.ones((1, len(negatives))),
+                                             np.ones((1, len(positives)))))[0])
+        # Positions within each class, drawn as rng.choice(class indices, ...) draws them.
+        drawn_negatives = rng.choice(len(negatives), (n_boot, len(negatives)))
+        drawn_positives = rng.choice(len(positives), (n_boot, len(positives)))
+        resampled.append(statistic(scores, Draws(negatives, positives, _draw_counts(drawn_negatives, len(negatives)),
+                                                 _draw_counts(drawn_positives, len(positives)))))
     if not point:
         return float("nan"), float("nan"), float("nan"), 0
     tail = (1 - level) / 2 * 100
@@ -292,18 +291,44 @@ def _mean_over_groups(groups: Sequence[tuple[Any, np.ndarray]],
     return float(np.mean(point)), float(low), float(high), rollouts
 
 
+class Draws(NamedTuple):
+    """Resamples of one group's rollouts, as counts: row b draws success ``negatives[q]``
+    ``negative_counts[b, q]`` times and failure ``positives[p]`` ``positive_counts[b, p]`` times."""
+
+    negatives: np.ndarray
+    positives: np.ndarray
+    negative_counts: np.ndarray
+    positive_counts: np.ndarray
+
+
 def _floats(values: Sequence[float] | np.ndarray) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)
 
 
-def _auc_of_rows(scores: np.ndarray, rows: np.ndarray, positives: int) -> np.ndarray:
-    """ROC AUC of each row of rollout indices whose last ``positives`` entries are failures (Mann–Whitney, ties
-    counted half), vectorised over the rows of a bootstrap."""
-    from scipy.stats import rankdata
+def _auc_of_draws(scores: np.ndarray, draws: Draws) -> np.ndarray:
+    """ROC AUC of each resample (Mann–Whitney, ties counted half), NaN for one that draws a NaN score.
 
-    ranks = rankdata(scores[rows], axis=1)
-    negatives = rows.shape[1] - positives
-    return (ranks[:, negatives:].sum(axis=1) - positives * (positives + 1) / 2) / (positives * negatives)
+    A resample only repeats rollouts, so its statistic is ``Σ_pq b_p · W_pq · a_q / (P·N)``, with ``b`` and
+    ``a`` how often it draws each failure and each success and ``W_pq`` = 1, ½ or 0 as failure p scores
+    above, level with or below success q: one matrix product over every resample instead of ranking each.
+    The sums are of halves and integers, exact in float64, so each AUC is the rank-sum formula's to the bit.
+    """
+    failures, successes = scores[draws.positives], scores[draws.negatives]
+    above = failures[:, None] - successes[None, :]
+    wins = (above > 0) + 0.5 * (above == 0)
+    auc = ((draws.positive_counts @ wins) * draws.negative_counts).sum(axis=1) / (
+        len(draws.positives) * len(draws.negatives))
+    if np.isnan(failures).any() or np.isnan(successes).any():
+        auc[(draws.positive_counts[:, np.isnan(failures)].any(axis=1)
+             | draws.negative_counts[:, np.isnan(successes)].any(axis=1))] = np.nan
+    return auc
+
+
+def _draw_counts(rows: np.ndarray, n_items: int) -> np.ndarray:
+    """How often each row of indices into ``n_items`` items draws each item: (rows, n_items), float64."""
+    offsets = (np.arange(len(rows)) * n_items)[:, None]
+    return np.bincount((rows + offsets).ravel(), minlength=len(rows) * n_items).reshape(len(rows), n_items).astype(
+        np.float64)
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float]:

@@ -68,7 +68,7 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
     run_result = read_run(run_dir)
     manifest, results = run_result.manifest, run_result.cells
     cells = cells_frame(results)
-    rollouts = rollouts_frame(run_dir, results)
+    rollouts = tables.with_pooled(rollouts_frame(run_dir, results))
     pooled = tables.pooled_scores(cells, rollouts)
     built = {
         "status": status_frame(results),

@@ -286,13 +286,20 @@ def paired_gaps_table(cells: pd.DataFrame, rollouts: pd.DataFrame,
     return pd.DataFrame(out, columns=columns)
 
 
-def _pooled_by_cell(rollouts: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    """Each cell's test rollouts (indexed by episode id) with their max-pooled score in ``pooled``."""
+def with_pooled(rollouts: pd.DataFrame) -> pd.DataFrame:
+    """``rollouts`` with each rollout's max-pooled score in ``pooled`` (kept where already there): a report
+    computes it once and passes the frame to every table that pools, instead of each table pooling again."""
     from harness.eval import max_pooled
 
-    pooled = rollouts.assign(pooled=[max_pooled([np.asarray(scores, dtype=np.float64)[:length]])[0]
-                                     for scores, length in zip(rollouts["scores"], rollouts["scored_length"])])
-    return {cell: frame.set_index("episode_id") for cell, frame in pooled.groupby("cell")}
+    if "pooled" in rollouts.columns:
+        return rollouts
+    return rollouts.assign(pooled=[max_pooled([np.asarray(scores, dtype=np.float64)[:length]])[0]
+                                   for scores, length in zip(rollouts["scores"], rollouts["scored_length"])])
+
+
+def _pooled_by_cell(rollouts: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Each cell's test rollouts (indexed by episode id) with their max-pooled score in ``pooled``."""
+    return {cell: frame.set_index("episode_id") for cell, frame in with_pooled(rollouts).groupby("cell")}
 
 
 def _paired_comparison(by_cell: dict[str, pd.DataFrame], mine: pd.DataFrame,

@@ -9,6 +9,8 @@ Layout::
                                         made from)
     RUN_DIR/cells/<key>/scores.parquet  one row per test rollout (:data:`SCORES_COLUMNS`)
     RUN_DIR/summary.json                RunSummary: counts by status and the wall time of the last run
+    RUN_DIR/cache/projections/<key>.pt  fitted projections that the run's cells share
+                                        (:mod:`harness.info.projection_cache`; safe to delete)
 
 The records and the cell result's schema are :mod:`harness.results`. Files are written atomically, so a file
 that does not parse was damaged from outside; readers refuse it with a :class:`RunDirectoryError` naming the
@@ -30,13 +32,14 @@ from harness.atomic import atomic_directory, atomic_write_text
 from harness.errors import RunDirectoryError
 from harness.results import CellResult, RunManifest, RunResult, RunSummary
 
-__all__ = ["CELLS_DIR", "MATRIX_FILE", "RESULT_FILE", "SCORES_COLUMNS", "SCORES_FILE", "SUMMARY_FILE",
+__all__ = ["CELLS_DIR", "MATRIX_FILE", "PROJECTION_CACHE_DIR", "RESULT_FILE", "SCORES_COLUMNS", "SCORES_FILE", "SUMMARY_FILE",
            "RunDirectoryError", "cell_dir", "read_json", "read_manifest", "read_results", "read_run", "scores_path",
            "write_cell", "write_manifest", "write_summary"]
 
 MATRIX_FILE = "matrix.json"
 SUMMARY_FILE = "summary.json"
 CELLS_DIR = "cells"
+PROJECTION_CACHE_DIR = "cache/projections"
 RESULT_FILE = "result.json"
 SCORES_FILE = "scores.parquet"
 

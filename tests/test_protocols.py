@@ -305,6 +305,23 @@ def test_rerun_hits_the_signal_cache(workspace, tmp_path, monkeypatch):
     assert (table.loc[fired, "alarm_step"] < table.loc[fired, "length"]).all()
 
 
+def test_cells_of_a_run_share_a_fitted_projection_and_their_numbers_do_not_change(workspace, tmp_path):
+    """tri-info and its summary floor fit the same projection on the same training rollouts: the run fits it
+    once (one file in the run's projection cache) and the floor's cell equals the one it gives alone."""
+    protocol = 'name = "a-to-b"\nkind = "cross-model"\ntarget = { policy = "b" }'
+    shared = 'projection = "pca", window = 10, k = 3'
+    both = _one_cell_matrix(workspace, tmp_path, protocol, f'id = "tri-info"\nparams = {{ {shared}, hidden_size = 8, '
+                            f'epochs = 2 }}\n[[detectors]]\nid = "tri-info-summary"\nparams = {{ {shared} }}')
+    run_matrix(both, tmp_path / "both")
+    cached = sorted((tmp_path / "both" / "cache" / "projections").glob("*.pt"))
+    assert len(cached) == 2  # policy a's training rollouts, and policy b's test source refitted out of domain
+    alone = _one_cell_matrix(workspace, tmp_path, protocol, f'id = "tri-info-summary"\nparams = {{ {shared} }}')
+    run_matrix(alone, tmp_path / "alone")
+    (floor_alone,) = load_results(tmp_path / "alone")
+    floor_shared = next(r for r in load_results(tmp_path / "both") if r.detector_id == "tri-info-summary")
+    assert floor_shared.metrics == floor_alone.metrics and floor_shared.metrics
+
+
 def test_run_rejects_unknown_executor(workspace, tmp_path):
     with pytest.raises(ValueError, match="executor must be one of"):
         run_matrix(load_matrix(workspace / "matrix.toml"), tmp_path / "x", executor="slurm")

@@ -40,6 +40,7 @@ from harness.info import (
 )
 from harness.info.metrics import check_metrics
 from harness.info.projection import projection_from_state, projection_state
+from harness.info.projection_cache import fit_projection
 from harness.info.windows import check_warmup, check_window
 
 UNSEEN_SOURCE = ("error", "fit", "transfer")
@@ -91,7 +92,7 @@ class InfoSignals:
         self.seed = seed
         self.projections, self.names, self.shapes, self._routes = {}, {}, {}, {}
         for source, subset in _by_source(train):
-            self.projections[source] = self._new_projection().fit(subset, seed=seed)
+            self.projections[source] = fit_projection(self._new_projection(), subset, seed=seed)
             self.names[source] = _name(subset.infos[0])
             self.shapes[source] = self._input_shapes(subset)
             self._routes[source] = "fitted on the training rollouts"
@@ -113,7 +114,7 @@ class InfoSignals:
                              f"scored) or 'transfer' (apply a training source's projection)")
         info = rollouts.infos[0]
         if self.unseen_source == "fit":
-            self.projections[source] = self._new_projection().fit(rollouts, seed=self.seed)
+            self.projections[source] = fit_projection(self._new_projection(), rollouts, seed=self.seed)
             self._routes[source] = "refitted on its own (scored) rollouts, label-free"
         else:
             donor = self._donor(info, rollouts)

@@ -149,6 +149,15 @@ class _MinMax:
         self.span = np.where(high > low, high - low, 1.0)
 
     @classmethod
+    def from_state(cls, state: dict[str, list[float]]) -> _MinMax:
+        """Inverse of :meth:`to_state`; exact where the state holds the span (``low + span − low`` can differ
+        from ``span`` in its last bit; states saved before it was kept rebuild it from ``high``)."""
+        scaler = cls(np.array(state["low"]), np.array(state["high"]))
+        if "span" in state:
+            scaler.span = np.array(state["span"], dtype=np.float64)
+        return scaler
+
+    @classmethod
     def fit(cls, rows: np.ndarray) -> _MinMax:
         return cls(rows.min(axis=0), rows.max(axis=0))
 
@@ -156,7 +165,7 @@ class _MinMax:
         return (np.asarray(rows, dtype=np.float64) - self.low) / self.span
 
     def to_state(self) -> dict[str, list[float]]:
-        return {"low": self.low.tolist(), "high": (self.low + self.span).tolist()}
+        return {"low": self.low.tolist(), "high": (self.low + self.span).tolist(), "span": self.span.tolist()}
 
 
 def _build_modules(action_dim: int, modality_dims: Sequence[int], latent_dim: int, dropout: float) -> tuple[Any, Any]:
@@ -355,9 +364,8 @@ class VAEProjection:
     def from_state(cls, saved: dict[str, Any]) -> VAEProjection:
         """Inverse of :meth:`to_state`."""
         projection = cls(**saved["params"])
-        projection.action_scaler_ = _MinMax(np.array(saved["action_scaler"]["low"]),
-                                            np.array(saved["action_scaler"]["high"]))
-        projection.state_scalers_ = [_MinMax(np.array(s["low"]), np.array(s["high"])) for s in saved["state_scalers"]]
+        projection.action_scaler_ = _MinMax.from_state(saved["action_scaler"])
+        projection.state_scalers_ = [_MinMax.from_state(s) for s in saved["state_scalers"]]
         projection.action_model_, projection.state_model_ = _build_modules(
             saved["action_dim"], saved["modality_dims"], projection.latent_dim, projection.dropout)
         projection.action_model_.load_state_dict(saved["action_model"])

@@ -24,7 +24,9 @@ cancelled and one whose worker dies is recorded, as an ``error`` whose stage
 is ``timeout`` or ``crash``, and the other cells go on. Every cell runs with
 one torch thread, so a cell's numbers do not depend on where it ran; with the
 local executor it fits independent models (a detector's per-signal GRUs) on its
-share of the cores, which changes no number.
+share of the cores, which changes no number. The cells of a run share their fitted projections
+(``RUN_DIR/cache/projections``, :mod:`harness.info.projection_cache`): a projection that one cell fitted on
+the same rollouts with the same parameters and seed is loaded, not fitted again, which changes no number.
 """
 
 from __future__ import annotations
@@ -51,7 +53,15 @@ from harness.provenance import CORE_CODE, source_hash
 from harness.ray_loop import TaskFailure, ray_imap
 from harness.registry import default_registry
 from harness.results import CellResult, RunManifest, RunSummary
-from harness.rundir import CELLS_DIR, cell_dir, read_results, write_cell, write_manifest, write_summary
+from harness.rundir import (
+    CELLS_DIR,
+    PROJECTION_CACHE_DIR,
+    cell_dir,
+    read_results,
+    write_cell,
+    write_manifest,
+    write_summary,
+)
 
 EXECUTORS = ("local", "ray")
 
@@ -67,6 +77,7 @@ class Task:
     provenance: dict[str, Any]
     superseded: tuple[str, ...] = ()
     fit_threads: int = 1
+    projection_cache: Path | None = None
 
 
 def store_fingerprint(store: RolloutStore) -> str:
@@ -81,8 +92,9 @@ def execute_task(task: Task) -> CellOutcome:
     ``task.fit_threads`` threads for fitting independent models (a detector's per-signal GRUs; see
     :func:`harness.detect.gru.independent_fit_threads`: the results do not depend on it)."""
     from harness.detect.gru import independent_fit_threads
+    from harness.info.projection_cache import projection_cache
 
-    with _one_torch_thread(), independent_fit_threads(task.fit_threads):
+    with _one_torch_thread(), independent_fit_threads(task.fit_threads), projection_cache(task.projection_cache):
         return run_cell(task.cell, RolloutStore(task.store).read(), task.key, task.provenance)
 
 
@@ -120,7 +132,7 @@ def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[T
             _remove_cells(out, superseded)
             continue
         tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out, provenance[cell.detector_id],
-                          superseded))
+                          superseded, projection_cache=out / PROJECTION_CACHE_DIR))
     write_manifest(out, RunManifest(matrix.model_dump(mode="json"), matrix.config_hash(), fingerprints, versions(),
                                     {detector: p["plugin"] for detector, p in provenance.items()}))
     return tasks, done

@@ -3,8 +3,8 @@ rollouts fit it once.
 
 In a protocol matrix a learned projection is fitted many times over on identical inputs: a detector, its
 summary floor and each of its ablation rows fit the same VAE on the same training rollouts with the same seed,
-and every out-of-distribution cell refits it on the same test source (v1: about a fifth of all cells' fitting
-time). A fit is a deterministic function of the projection's parameters, the seed, the arrays it reads, the
+and every out-of-distribution cell refits it on the same test source (on v1, the summary floor, whose time is
+mostly these refits, took a fifth of all cells' fitting and scoring time). A fit is a deterministic function of the projection's parameters, the seed, the arrays it reads, the
 code that trains it and torch's version and thread count; the cache's key is a hash of all of them, so a hit
 returns the projection a fresh fit would have made, bit for bit (its saved state holds float32 weights and the
 exact scaling statistics).

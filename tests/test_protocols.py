@@ -322,6 +322,23 @@ def test_cells_of_a_run_share_a_fitted_projection_and_their_numbers_do_not_chang
     assert floor_shared.metrics == floor_alone.metrics and floor_shared.metrics
 
 
+def test_planned_cells_take_turns_over_their_splits_so_that_neighbours_share_no_projection(workspace, tmp_path):
+    """The plan holds every cell of the matrix once, in round-robin over (protocol, seed): the first cells are
+    one of each group, and within a group the matrix's own order is kept."""
+    from harness.protocols.runner import plan
+
+    matrix = load_matrix(workspace / "matrix.toml")
+    tasks, done = plan(matrix, tmp_path / "run")
+    groups = [(task.cell.protocol.name, task.cell.seed) for task in tasks]
+    distinct = len(set(groups))
+    assert done == 0 and distinct == 6  # 3 protocols x 2 seeds
+    assert sorted(task.cell.slot for task in tasks) == sorted(cell.slot for cell in expand(matrix))
+    assert len(set(groups[:distinct])) == distinct
+    for group in set(groups):
+        in_plan = [task.cell.slot for task in tasks if (task.cell.protocol.name, task.cell.seed) == group]
+        assert in_plan == [cell.slot for cell in expand(matrix) if (cell.protocol.name, cell.seed) == group]
+
+
 def test_run_rejects_unknown_executor(workspace, tmp_path):
     with pytest.raises(ValueError, match="executor must be one of"):
         run_matrix(load_matrix(workspace / "matrix.toml"), tmp_path / "x", executor="slurm")

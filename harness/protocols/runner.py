@@ -32,6 +32,7 @@ the same rollouts with the same parameters and seed is loaded, not fitted again,
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 import shutil
@@ -135,7 +136,21 @@ def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[T
                           superseded, projection_cache=out / PROJECTION_CACHE_DIR))
     write_manifest(out, RunManifest(matrix.model_dump(mode="json"), matrix.config_hash(), fingerprints, versions(),
                                     {detector: p["plugin"] for detector, p in provenance.items()}))
-    return tasks, done
+    return spread_by_split(tasks), done
+
+
+def spread_by_split(tasks: list[Task]) -> list[Task]:
+    """``tasks`` round-robin over their (protocol, seed) groups, each group in matrix order.
+
+    The cells of one group train on the same split, so they fit the same projections: a detector, its summary
+    floor, its ablation rows, and their out-of-distribution refits. Next to each other they start together on
+    two workers and both fit what neither has stored yet; spread apart, the later ones load it from the run's
+    projection cache. The order changes no number.
+    """
+    groups: dict[tuple[str, int], list[Task]] = {}
+    for task in tasks:
+        groups.setdefault((task.cell.protocol.name, task.cell.seed), []).append(task)
+    return [task for turn in itertools.zip_longest(*groups.values()) for task in turn if task is not None]
 
 
 def _check_rerun(matrix: Matrix, rerun: Collection[str]) -> None:

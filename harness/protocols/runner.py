@@ -112,7 +112,8 @@ def _one_torch_thread() -> Iterator[None]:
 
 
 def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[Task], int]:
-    """The tasks still to run, and how many cells already finished.
+    """The tasks still to run, in the order :func:`spread_by_split` gives them, and how many cells already
+    finished.
 
     ``rerun`` names detectors (ids or labels) whose finished cells run again; ``"all"`` reruns every cell.
     """

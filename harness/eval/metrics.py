@@ -318,9 +318,10 @@ def _auc_of_draws(scores: np.ndarray, draws: Draws) -> np.ndarray:
     wins = (above > 0) + 0.5 * (above == 0)
     auc = ((draws.positive_counts @ wins) * draws.negative_counts).sum(axis=1) / (
         len(draws.positives) * len(draws.negatives))
-    if np.isnan(failures).any() or np.isnan(successes).any():
-        auc[(draws.positive_counts[:, np.isnan(failures)].any(axis=1)
-             | draws.negative_counts[:, np.isnan(successes)].any(axis=1))] = np.nan
+    unscored_failures, unscored_successes = np.isnan(failures), np.isnan(successes)
+    if unscored_failures.any() or unscored_successes.any():
+        auc[(draws.positive_counts[:, unscored_failures].any(axis=1)
+             | draws.negative_counts[:, unscored_successes].any(axis=1))] = np.nan
     return auc
 
 

@@ -78,7 +78,6 @@ class Task:
     provenance: dict[str, Any]
     superseded: tuple[str, ...] = ()
     fit_threads: int = 1
-    projection_cache: Path | None = None
 
 
 def store_fingerprint(store: RolloutStore) -> str:
@@ -91,11 +90,13 @@ def store_fingerprint(store: RolloutStore) -> str:
 def execute_task(task: Task) -> CellOutcome:
     """Run one cell on its store's episodes with one torch thread (in whichever process executes it), and
     ``task.fit_threads`` threads for fitting independent models (a detector's per-signal GRUs; see
-    :func:`harness.detect.gru.independent_fit_threads`: the results do not depend on it)."""
+    :func:`harness.detect.gru.independent_fit_threads`: the results do not depend on it), sharing fitted
+    projections with the run's other cells (``RUN_DIR/cache/projections``)."""
     from harness.detect.gru import independent_fit_threads
     from harness.info.projection_cache import projection_cache
 
-    with _one_torch_thread(), independent_fit_threads(task.fit_threads), projection_cache(task.projection_cache):
+    with (_one_torch_thread(), independent_fit_threads(task.fit_threads),
+          projection_cache(task.out / PROJECTION_CACHE_DIR)):
         return run_cell(task.cell, RolloutStore(task.store).read(), task.key, task.provenance)
 
 
@@ -134,7 +135,7 @@ def plan(matrix: Matrix, out: Path, rerun: Collection[str] = ()) -> tuple[list[T
             _remove_cells(out, superseded)
             continue
         tasks.append(Task(cell, key, matrix.store_path(cell.protocol.store), out, provenance[cell.detector_id],
-                          superseded, projection_cache=out / PROJECTION_CACHE_DIR))
+                          superseded))
     write_manifest(out, RunManifest(matrix.model_dump(mode="json"), matrix.config_hash(), fingerprints, versions(),
                                     {detector: p["plugin"] for detector, p in provenance.items()}))
     return spread_by_split(tasks), done

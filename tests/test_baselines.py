@@ -227,6 +227,27 @@ def test_the_action_monitors_score_windows_as_defined():
     assert np.allclose(_monitor("action-stall", still, moving_state)[4:], 0.0)
 
 
+def test_the_reversal_rate_is_bound_to_its_robots_action_size_and_jerk_and_stall_are_not():
+    """Reversal reads a dead band per action dimension: another robot's actions are n/a, in batch and streamed,
+    also after a save and load; jerk and stall score them (the crash a cross-embodiment protocol once hit)."""
+    from harness.contracts import step_records
+
+    train = make_case(seed=0)
+    other = RolloutSet(r.replace(actions=np.hstack([r.actions, r.actions[:, :2]])) for r in make_case(seed=1, n=3))
+    wider, trained = other.shape("actions")[0], train.shape("actions")[0]
+    reversal = make_detector("action-reversal", window=5).fit(train, seed=0)
+    with pytest.raises(NotApplicableError, match=rf"n/a: actions dims {trained} vs {wider}: ReversalMonitor"):
+        reversal.score(other)
+    reloaded = make_detector("action-reversal", window=5)
+    reloaded.set_state(reversal.get_state())
+    stream = reloaded.monitor()
+    with pytest.raises(NotApplicableError, match=rf"fitted on actions of shape \({trained},\).*shape \({wider},\)"):
+        stream.update(step_records(list(other)[0])[0])
+    for name in ("action-jerk", "action-stall"):
+        scores = make_detector(name, window=5).fit(train, seed=0).score(other)
+        assert all(np.isfinite(s[4:]).all() for s in scores)
+
+
 def test_an_action_monitor_refuses_a_window_too_short_for_its_differences():
     with pytest.raises(ValueError, match="action-jerk needs a window of at least 4 steps, got 3"):
         make_detector("action-jerk", window=3)

@@ -38,6 +38,9 @@ params = {{ epochs = 2, hidden_size = 16 }}
 
 [[detectors]]
 id = "stac"
+
+[[detectors]]
+id = "action-reversal"
 """
 
 
@@ -72,11 +75,14 @@ def test_cross_embodiment_splits_test_on_the_other_robot(workspace):
 
 def test_the_matrix_runs_both_directions_and_bound_detectors_report_na(workspace, tmp_path):
     summary = run_matrix(load_matrix(workspace / "matrix.toml"), tmp_path / "run")
-    assert summary.total == 4 and summary.counts.get("error", 0) == 0
+    assert summary.total == 6 and summary.counts.get("error", 0) == 0
     results = {(r.protocol, r.detector): r for r in load_results(tmp_path / "run")}
     for protocol, dims in (("panda-to-aloha", "32 vs 21"), ("aloha-to-panda", "21 vs 32")):
         bound = results[(protocol, "fail-detect")]
         assert bound.status == "n/a" and bound.kind == "cross-embodiment"
         assert f"state_emb dims {dims}" in bound.reason and "bound to the embedding space" in bound.reason
+        actions = "4 vs 14" if protocol == "panda-to-aloha" else "14 vs 4"
+        reversal = results[(protocol, "action-reversal")]
+        assert reversal.status == "n/a" and f"actions dims {actions}: ReversalMonitor" in reversal.reason
         free = results[(protocol, "stac")]
         assert free.ok and 0 <= free.metrics["0.2"]["auc"] <= 1

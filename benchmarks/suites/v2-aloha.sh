@@ -9,8 +9,8 @@
 #   scripted-noisy: the scripted expert (plan on the first observation, replay the arm joints) with Gaussian
 #                   action noise 0.01 (a normalised action unit spans a whole joint range), whose embeddings
 #                   are the raw state; 440 episodes (73% success, 119 failures).
-# Stage train has nothing to train yet: LeRobot ACT on the same task joins once a training budget puts its
-# natural success inside 40-90% (3,000 steps from 50 demos: 20% over 20 episodes; v2-aloha.md).
+# Stage train has nothing to train: LeRobot ACT on the same task, and the protocols that cross it with this
+# source and with a Panda ACT, are their own suite (benchmarks/suites/v2-aloha-act.sh).
 # Run data: runs/v2-aloha/ (checkpoints, store, run; FAILBENCH_V2_ALOHA_OUT moves it, and then the matrix's
 # [stores] entry must move with it); the board: leaderboards/v2-aloha/.
 set -euo pipefail
@@ -21,7 +21,7 @@ OUT=${FAILBENCH_V2_ALOHA_OUT:-runs/v2-aloha}
 STORE=$OUT/store
 STEPS=400
 
-stage_train() { echo "v2-aloha: no learned source yet (benchmarks/suites/v2-aloha.md), nothing to train"; }
+stage_train() { echo "v2-aloha: a policy-free source, nothing to train (ACT: benchmarks/suites/v2-aloha-act.sh)"; }
 
 stage_collect() {  # the noisy expert: seeds 0-299, then 300-439 to reach 100 failures (one core)
   for part in "300 0" "140 300"; do

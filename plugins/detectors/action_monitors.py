@@ -17,6 +17,11 @@ gripper out) and a trailing window of the last W steps:
 Higher means more likely to fail. Each score is NaN until the window is full (t = W − 1) and is calibrated by
 the harness's functional CP like every other detector. ``fit`` learns only the dead bands, from the training
 successes: the ``dead_band_quantile`` of |Δa| per action dimension (and of ‖Δa‖ and ‖Δs‖ for the stall).
+
+The reversal rate reads its dead bands per action dimension, so it is bound to the training robot's action
+size (:attr:`~harness.contracts.Detector.bound_fields`): on another embodiment's actions (a cross-embodiment
+protocol) it is n/a, with the two sizes in the reason. Jerk and stall read no per-dimension band and score
+any action size.
 """
 
 from __future__ import annotations
@@ -35,7 +40,8 @@ class ActionMonitor(Detector):
     """Base of the black-box action monitors: a score of each full window of ``window`` executed actions.
 
     Subclasses set :attr:`minimum_window` and implement :meth:`window_score`. Learned: ``dead_bands_`` (the
-    ``dead_band_quantile`` of |Δa| per action dimension over the training successes).
+    ``dead_band_quantile`` of |Δa| per action dimension over the training successes) and ``bound_shapes_``
+    (the training shapes of :attr:`bound_fields`, which a subclass whose score reads per-dimension bands sets).
     """
 
     requires: ClassVar[tuple[str, ...]] = ("actions",)
@@ -60,6 +66,7 @@ class ActionMonitor(Detector):
 
     def fit(self, train: RolloutSet, *, seed: int = 0) -> Self:
         self._check_rollouts(train)
+        self._bind_shapes(train)
         successes = train.successes().load()
         if len(successes) == 0:
             raise NotApplicableError(f"n/a: {self.name} learns its dead bands from training successes, and the set "
@@ -77,6 +84,7 @@ class ActionMonitor(Detector):
     def score(self, rollouts: RolloutSet) -> list[np.ndarray]:
         self._check_fitted()
         self._check_rollouts(rollouts)
+        self._check_shapes(rollouts)
         return [self._scores(rollout) for rollout in rollouts.load()]
 
     def _scores(self, rollout: Any) -> np.ndarray:
@@ -104,15 +112,19 @@ class ActionMonitor(Detector):
         return _MonitorStream(self)
 
     def get_state(self) -> dict[str, Any]:
-        return {"dead_bands": self.dead_bands_.tolist()}
+        return {"dead_bands": self.dead_bands_.tolist(),
+                "bound_shapes": {name: list(shape) for name, shape in self.bound_shapes_.items()}}
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.dead_bands_ = np.asarray(state["dead_bands"], dtype=np.float64)
+        # States saved before the monitors bound their shapes hold none: they score unchecked, as they did.
+        self.bound_shapes_ = {name: tuple(shape) for name, shape in state.get("bound_shapes", {}).items()}
 
 
 class ReversalMonitor(ActionMonitor):
     """``action-reversal``: the fraction of counted (step, dimension) pairs whose changes reverse sign."""
 
+    bound_fields = ("actions",)
     minimum_window = 3
     name = "action-reversal"
 
@@ -182,6 +194,11 @@ class _MonitorStream:
         self._steps: deque[tuple[np.ndarray, ...]] = deque(maxlen=self._detector.window)
 
     def update(self, record: StepRecord) -> float:
+        trained = self._detector.bound_shapes_.get("actions")
+        if trained is not None and np.shape(record.action) != trained:
+            raise NotApplicableError(f"n/a: {self._detector.name} was fitted on actions of shape {trained} and "
+                                     f"reads its dead bands per dimension; this step's action has shape "
+                                     f"{np.shape(record.action)}")
         self._steps.append(self._detector.step_arrays(record))
         if len(self._steps) < self._detector.window:
             return float("nan")

@@ -10,7 +10,7 @@
 #                   paper's evaluation setting); 300 episodes of 400 steps at 50 Hz.
 #   scripted-noisy, aloha:transfer_cube: the ALOHA suite's noisy expert (noise 0.01; embeddings = the raw state),
 #                   the same 440 episodes (seeds 0-439, 119 failures), the source side of the cross-model protocol.
-#   act, pybullet:pull_cube: the Panda suite's ACT on pull (50 demos, 800 steps: 44%), 300 episodes of 160
+#   act, pybullet:pull_cube: the Panda suite's ACT recipe on pull (50 demos, 800 steps; 47%), 300 episodes of 160
 #                   steps, the source side of the cross-embodiment protocol Panda -> ALOHA.
 # Run data: runs/v2-aloha-act/ (checkpoints, store, run; FAILBENCH_V2_ALOHA_ACT_OUT moves it, and then the
 # matrix's [stores] entry must move with it); the board: leaderboards/v2-aloha-act/.

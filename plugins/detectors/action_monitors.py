@@ -188,16 +188,16 @@ class _MonitorStream:
 
     def __init__(self, detector: ActionMonitor) -> None:
         self._detector = detector
+        self._bound_action_shape = detector.bound_shapes_.get("actions")
         self.reset()
 
     def reset(self) -> None:
         self._steps: deque[tuple[np.ndarray, ...]] = deque(maxlen=self._detector.window)
 
     def update(self, record: StepRecord) -> float:
-        trained = self._detector.bound_shapes_.get("actions")
-        if trained is not None and np.shape(record.action) != trained:
-            raise NotApplicableError(f"n/a: {self._detector.name} was fitted on actions of shape {trained} and "
-                                     f"reads its dead bands per dimension; this step's action has shape "
+        if self._bound_action_shape is not None and np.shape(record.action) != self._bound_action_shape:
+            raise NotApplicableError(f"n/a: {self._detector.name} was fitted on actions of shape "
+                                     f"{self._bound_action_shape} and is bound to it; this step's action has shape "
                                      f"{np.shape(record.action)}")
         self._steps.append(self._detector.step_arrays(record))
         if len(self._steps) < self._detector.window:

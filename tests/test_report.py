@@ -312,6 +312,14 @@ def _as_another_suite(board: Path, suffix: str) -> None:
         (board / "report" / f"ba_{slug(label)}.png").rename(board / "report" / f"ba_{slug(label + suffix)}.png")
 
 
+def _without_auc_column(board: Path, column: str) -> None:
+    saved = json.loads((board / "leaderboard.json").read_text())
+    saved["columns"]["auc"].remove(column)
+    for row in saved["tables"]["auc"]:
+        del row[column]
+    (board / "leaderboard.json").write_text(json.dumps(saved))
+
+
 def test_published_suites_merge_into_one_board_ranked_over_all_of_them(run, tmp_path):
     from harness.leaderboard import merge
     from harness.leaderboard.boards import BoardError
@@ -324,6 +332,7 @@ def test_published_suites_merge_into_one_board_ranked_over_all_of_them(run, tmp_
     with pytest.raises(BoardError, match="is in both"):  # the same protocols twice
         merge([first, second], tmp_path / "clash")
     _as_another_suite(second, " (b)")
+    _without_auc_column(second, "tied_pairs")  # as a board published before the AUC table had it
     runner = CliRunner()
     result = runner.invoke(app, ["publish", str(first), str(second), "--out", str(tmp_path / "v2")])
     assert result.exit_code == 0, result.output
@@ -354,6 +363,10 @@ def test_published_suites_merge_into_one_board_ranked_over_all_of_them(run, tmp_
     assert (merged / "protocols" / "id-a-b.html").is_file() and (merged / "index.html").is_file()
     result = runner.invoke(app, ["publish", str(first), str(run), "--out", str(tmp_path / "mixed")])
     assert result.exit_code == 2 and "not published boards" in result.output and str(run) in result.output
+    tied = pd.DataFrame(board["tables"]["auc"]).set_index(["detector", "protocol_label"])["tied_pairs"]
+    for (detector, protocol), share in tied.items():  # suite-b's board had no column: its pooled scores give it
+        assert share == pytest.approx(tied[(detector, protocol.removesuffix(" (b)"))], nan_ok=True)
+    assert tied.notna().any() and "tied_pairs" in one["columns"]["auc"]
     (first / "report" / POOLED_FILE).unlink()  # as a board published before boards kept their pooled scores
     with pytest.raises(BoardError, match="published by an older failbench"):
         merge([first, second], tmp_path / "old")
@@ -599,3 +612,36 @@ def test_every_detector_is_measured_against_the_ceiling_and_the_floor(tmp_path):
     assert list(views.auc().index) == ["var", *sorted(["oracle", "chance"], key=lambda d: -np.mean(
         [auc[(d, 0)], auc[(d, 1)]]))]
     assert list(views.headroom().index) == ["var"]
+
+
+def test_an_auc_made_of_ties_is_marked_as_no_opinion_and_chance_is_not():
+    """A detector that gives nearly every test rollout one score has an AUC near 0.5 with a narrow interval, as
+    chance has: the share of tied failure-success pairs tells them apart, and the leaderboard marks it."""
+    from harness.leaderboard.views import TIED_MARK, Views
+    from harness.report import Report
+    from harness.report.tables import TIED_PAIRS_MARK, with_tied_pairs
+
+    labels = np.r_[np.ones(40), np.zeros(60)]  # 40 failures, 60 successes: 2,400 pairs
+    stuck = np.where(np.arange(100) < 2, 1.0, 0.3)  # two failures stand out, 38 x 60 pairs tied
+    halves = np.r_[np.repeat([0.1, 0.9], 20), np.repeat([0.1, 0.9], 30)]  # (20 x 30) x 2 tied: exactly half
+    unscored = np.r_[np.full(10, np.nan), np.arange(30.0), np.full(15, np.nan), np.arange(45.0) + 0.5]
+    rng = np.random.default_rng(0)
+    scores = {"stuck": stuck, "halves": halves, "unscored": unscored}
+    pooled = pd.concat([pd.DataFrame({"cell": f"{detector}-{seed}", "detector": detector, "protocol_label": "p",
+                                      "seed": seed, "label": labels, "pooled": values,
+                                      "episode_id": [f"e{i}" for i in range(100)]})
+                        for seed in (0, 1)
+                        for detector, values in {**scores, "chance": rng.normal(size=100)}.items()],
+                       ignore_index=True)
+    auc = pd.DataFrame({"detector": ["stuck", "halves", "unscored", "chance"], "protocol_label": "p",
+                        "reference": None, "auc_mean": 0.5, "auc_std": 0.0, "n": 2, "auc_low": 0.45,
+                        "auc_high": 0.55})
+    table = with_tied_pairs(auc, pooled).set_index("detector")["tied_pairs"]
+    assert table["stuck"] == pytest.approx(38 * 60 / 2400) and table["halves"] == pytest.approx(TIED_PAIRS_MARK)
+    assert table["unscored"] == pytest.approx(10 * 15 / 2400)  # an unscored rollout ties only with another
+    assert table["chance"] == 0.0
+    assert with_tied_pairs(with_tied_pairs(auc, pooled), pooled).equals(with_tied_pairs(auc, pooled))
+    shown = Views({}, Report({"auc": with_tied_pairs(auc, pooled)}, None), [], ["p"]).auc()["p"]
+    assert shown["stuck"].endswith(TIED_MARK) and shown["halves"].endswith(TIED_MARK)
+    assert TIED_MARK not in shown["unscored"] + shown["chance"]
+    assert shown["chance"] == "0.50 ± 0.00 [0.45, 0.55]"

@@ -5,10 +5,10 @@ including those that cross sources, inside it). Merging reads only the published
 each board's ``leaderboard.json`` (every report table, the plugin sections' tables, the header) and
 ``report/pooled_scores.parquet`` (every test rollout's max-pooled score). The per-protocol tables are the
 boards' own, side by side; the ranking per protocol kind is computed again over the pooled scores of every
-board, so a kind that several suites hold is ranked over all of its protocols with one interval. Protocol
-labels must be unique across the boards (a clash is an error naming both). Figures are copied; where two
-boards drew a figure of the same name (a confusion matrix of one detector, say), each copy takes its board's
-name (``confusion_var.v2-panda.png``).
+board, so a kind that several suites hold is ranked over all of its protocols with one interval; the AUC
+table's share of tied pairs is computed again from them too. Protocol labels must be unique across the boards
+(a clash is an error naming both). Figures are copied; where two boards drew a figure of the same name (a
+confusion matrix of one detector, say), each copy takes its board's name (``confusion_var.v2-panda.png``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from harness.atomic import atomic_write_text
 from harness.errors import FailbenchError
 from harness.report import POOLED_FILE, Report, slug, write_tables
 from harness.report.sections import ReportTable
-from harness.report.tables import ranking_table
+from harness.report.tables import ranking_table, with_tied_pairs
 
 BOARD_FILE = "leaderboard.json"
 
@@ -103,6 +103,8 @@ def merge_boards(boards: Sequence[PublishedBoard], *, name: str, notes: str = ""
               for table in names}
     pooled = _concat([board.pooled for board in boards])
     tables["ranking"] = ranking_table(pooled)
+    if "auc" in tables:  # boards published before the column have none: every board's pooled scores give it
+        tables["auc"] = with_tied_pairs(tables["auc"], pooled)
     report = Report(tables, None, sections=_merged_sections(boards, tables), pooled=pooled)
     header = {"name": name, "version": harness.__version__, "config_hash": _combined_hash(boards),
               "date": (today or dt.date.today()).isoformat(),

@@ -12,8 +12,12 @@ import pandas as pd
 
 from harness.report import Report, slug
 from harness.report.frame import RULE_NAMES
-from harness.report.tables import mean_std_pivot
+from harness.report.tables import TIED_PAIRS_MARK, mean_std_pivot
 from harness.report.terminal import MISSING
+
+
+#: The AUC table's mark on an entry whose test pairs are mostly tied (:data:`TIED_PAIRS_MARK`).
+TIED_MARK = "≡"
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,10 @@ class Views:
         AUC, then the references (the ceiling and the floor), which are not ranked."""
         table = self.report.tables["auc"]
         wide = mean_std_pivot(table, "detector", "protocol_label", "auc", interval=("auc_low", "auc_high"))
+        if "tied_pairs" in table:  # a board published before the column has no marks
+            tied = table.pivot_table(index="detector", columns="protocol_label", values="tied_pairs", aggfunc="first")
+            marked = tied.reindex(index=wide.index, columns=wide.columns) >= TIED_PAIRS_MARK
+            wide = wide.where(~marked, wide + " " + TIED_MARK)
         order = table.groupby("detector")["auc_mean"].mean().sort_values(ascending=False).index
         references = set(table.loc[table["reference"].notna(), "detector"])
         order = [d for d in order if d not in references] + [d for d in order if d in references]
@@ -215,7 +223,11 @@ class Views:
                                 "Max-pooled score AUC on the test rollouts; higher is better. The interval is the "
                                 "stratified bootstrap 95% interval of the mean over seeds, with each seed's split "
                                 "held fixed (the ± is the spread between seeds). Reference detectors "
-                                "(a ceiling on privileged state, a chance floor) are listed last and not ranked."))
+                                "(a ceiling on privileged state, a chance floor) are listed last and not ranked. "
+                                f"{TIED_MARK}: at least {TIED_PAIRS_MARK:.0%} of the failure–success test pairs "
+                                "have equal scores (mean over seeds; the report's auc table, tied_pairs), so the "
+                                "AUC is mostly the ½ that a tie counts: the detector gives nearly every rollout "
+                                "one score there, and an AUC near 0.5 means no opinion, not chance ranking."))
         headroom = self.headroom(detector, protocol)
         if not headroom.empty:
             sections.append(Section("Share of the ceiling-over-chance gap closed", headroom,

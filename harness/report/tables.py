@@ -78,12 +78,46 @@ def pooled_scores(cells: pd.DataFrame, rollouts: pd.DataFrame) -> pd.DataFrame:
 
 def auc_table(cells: pd.DataFrame, pooled: pd.DataFrame) -> pd.DataFrame:
     """AUC (max-pooled score) per detector and protocol: mean and std over seeds, with each reference detector's
-    role (``reference``: ceiling or floor; empty for the detectors a board ranks) and ``auc_low``/``auc_high``,
+    role (``reference``: ceiling or floor; empty for the detectors a board ranks), ``auc_low``/``auc_high``,
     the stratified bootstrap 95% interval of the mean over seeds (:func:`harness.eval.pooled_auc`, resampling
-    every seed's test rollouts; ``pooled`` is :func:`pooled_scores`)."""
+    every seed's test rollouts; ``pooled`` is :func:`pooled_scores`), and ``tied_pairs``
+    (:func:`with_tied_pairs`)."""
     table = mean_std(one_row_per_cell(cells), ["detector", "protocol_label", "reference"], "auc")
     intervals = _pooled_intervals(pooled, ["detector", "protocol_label"]).drop(columns="auc_pooled")
-    return table.merge(intervals, on=["detector", "protocol_label"], how="left")
+    return with_tied_pairs(table.merge(intervals, on=["detector", "protocol_label"], how="left"), pooled)
+
+
+#: From this share of tied failure–success pairs on, an AUC says more about ties than about ranking, and the
+#: leaderboard marks it (≡): half of what the AUC averages is then the ½ that a tie counts.
+TIED_PAIRS_MARK = 0.5
+
+
+def with_tied_pairs(auc: pd.DataFrame, pooled: pd.DataFrame) -> pd.DataFrame:
+    """``auc`` (one row per detector and protocol) with ``tied_pairs``: the mean over the row's cells of the share
+    of failure–success test pairs whose max-pooled scores are equal (a NaN score ties with a NaN score).
+
+    AUC counts a tied pair as ½, so a detector that gives (nearly) every test rollout one score has an AUC near
+    0.5 that means "no opinion", not "ranks at chance"; its narrow interval does not say which. A chance
+    detector's share is near 0; one at or above :data:`TIED_PAIRS_MARK` is marked. Computed from the pooled
+    scores alone, so a board merged from published ones computes it again for every protocol."""
+    shares = [{"detector": keys[0], "protocol_label": keys[1], "tied_pairs": float(np.mean(
+                  [_tied_pair_share(cell["pooled"].to_numpy(), cell["label"].to_numpy())
+                   for cell in _cells_in_stable_order(group)]))}
+              for keys, group in pooled.groupby(["detector", "protocol_label"])] if not pooled.empty else []
+    frame = pd.DataFrame(shares, columns=["detector", "protocol_label", "tied_pairs"])
+    return auc.drop(columns="tied_pairs", errors="ignore").merge(frame, on=["detector", "protocol_label"],
+                                                                 how="left")
+
+
+def _tied_pair_share(scores: np.ndarray, labels: np.ndarray) -> float:
+    """The share of (failure, success) pairs with equal scores; NaN with one class only."""
+    frame = pd.DataFrame({"score": scores, "failure": labels.astype(bool)})
+    failures, successes = int(frame["failure"].sum()), int((~frame["failure"]).sum())
+    if failures == 0 or successes == 0:
+        return float("nan")
+    per_value = frame.groupby("score", dropna=False)["failure"].agg(["sum", "count"])
+    tied = (per_value["sum"] * (per_value["count"] - per_value["sum"])).sum()
+    return float(tied) / (failures * successes)
 
 
 RANKING_COLUMNS = ["kind", "rank", "detector", "reference", "auc", "auc_low", "auc_high", "protocols", "cells",

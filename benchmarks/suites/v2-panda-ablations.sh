@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # failbench v2, the Panda suite's Tri-Info ablations (G2): the window sweep, the triplet against all eight
-# metrics, and one metric through a GRU against a logistic regression, in-domain on ACT pull, one seed
+# metrics, and one metric through a GRU against a logistic regression, in-domain on ACT pull, three seeds
 # (benchmarks/suites/v2-panda-ablations.toml), on the Panda suite's store.
 #
 #   bash benchmarks/suites/v2-panda-ablations.sh [train|collect|run|publish|all]   (default: all)

@@ -100,13 +100,12 @@ def with_tied_pairs(auc: pd.DataFrame, pooled: pd.DataFrame) -> pd.DataFrame:
     0.5 that means "no opinion", not "ranks at chance"; its narrow interval does not say which. A chance
     detector's share is near 0; one at or above :data:`TIED_PAIRS_MARK` is marked. Computed from the pooled
     scores alone, so a board merged from published ones computes it again for every protocol."""
-    shares = [{"detector": keys[0], "protocol_label": keys[1], "tied_pairs": float(np.mean(
-                  [_tied_pair_share(cell["pooled"].to_numpy(), cell["label"].to_numpy())
-                   for cell in _cells_in_stable_order(group)]))}
-              for keys, group in pooled.groupby(["detector", "protocol_label"])] if not pooled.empty else []
-    frame = pd.DataFrame(shares, columns=["detector", "protocol_label", "tied_pairs"])
-    return auc.drop(columns="tied_pairs", errors="ignore").merge(frame, on=["detector", "protocol_label"],
-                                                                 how="left")
+    keys = ["detector", "protocol_label"]
+    per_cell = [{**dict(zip(keys, group)), "tied_pairs": _tied_pair_share(cell["pooled"].to_numpy(),
+                                                                         cell["label"].to_numpy())}
+                for (*group, _), cell in pooled.groupby([*keys, "cell"])]
+    frame = pd.DataFrame(per_cell, columns=[*keys, "tied_pairs"]).groupby(keys, as_index=False)["tied_pairs"].mean()
+    return auc.drop(columns="tied_pairs", errors="ignore").merge(frame, on=keys, how="left")
 
 
 def _tied_pair_share(scores: np.ndarray, labels: np.ndarray) -> float:

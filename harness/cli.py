@@ -269,11 +269,15 @@ def train_policy_command(
     obs_mode: Annotated[str, typer.Option(help="state (state + env_state) or rgb (state + camera).")] = "state",
     config: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Override a LeRobot config field, KEY=VALUE with a JSON value (repeatable).")] = None,
+    continue_from: Annotated[Optional[Path], typer.Option(
+        help="Train this checkpoint --steps further (same policy, env, demos, batch size, seed and --set) "
+             "instead of starting from scratch.")] = None,
 ) -> None:
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
     from harness import train_policy
 
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
+    continuation = {} if continue_from is None else {"continue_from": continue_from}
     with _bar("loss") as bar:
         tasks = {"demos": bar.add_task("recording demos", total=demos * len(env), loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}
@@ -282,7 +286,7 @@ def train_policy_command(
             bar.update(tasks[stage], completed=done, total=total, loss="" if loss is None else f"loss {loss:.4f}")
 
         info = train_policy(policy, env[0] if len(env) == 1 else env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
-                            obs_mode=obs_mode, overrides=overrides, progress=report)
+                            obs_mode=obs_mode, overrides=overrides, progress=report, **continuation)
     console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {', '.join(env)} for "
                   f"{info.steps} steps, final loss {info.final_loss:.4f} -> {out}")
 

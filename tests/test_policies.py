@@ -8,6 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
+from safetensors.numpy import load_file
 
 import harness
 from harness.collect import EpisodeSpec, run_episode
@@ -15,6 +16,7 @@ from harness.collect.collector import PolicyRef, plan, to_rollout
 from harness.collect.fingerprint import checkpoint_sha256
 from harness.data import RolloutStore
 from harness.data.summary import embedding_rate
+from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo
 from plugins.policies.training import train_policy
 from tests.helpers import TINY_ACT, TINY_DIFFUSION
@@ -59,6 +61,29 @@ def test_training_refuses_an_existing_folder_and_unknown_fields(act_checkpoint, 
         train_policy("lerobot-act", ENV, act_checkpoint, demos=1, steps=1)
     with pytest.raises(ValueError, match="unknown config field.*dim_modle"):
         train_policy("lerobot-act", ENV, tmp_path / "x", demos=1, steps=1, overrides={"dim_modle": 8})
+    assert not (tmp_path / "x").exists()
+
+
+def test_training_continues_a_checkpoint_on_its_demos_and_records_the_total(act_checkpoint, tmp_path):
+    out = tmp_path / "act-5"
+    info = train_policy("lerobot-act", ENV, out, demos=2, steps=2, batch_size=8, overrides=TINY_ACT,
+                        continue_from=act_checkpoint)
+    assert info.steps == 5 and info.demo_frames == CheckpointInfo.read(act_checkpoint).demo_frames
+    assert info.continued_from == {"checkpoint": str(act_checkpoint), "steps": 3, "optimizer_state": True}
+    assert CheckpointInfo.read(out) == info
+    assert (out / "demos" / "meta" / "info.json").read_bytes() == \
+        (act_checkpoint / "demos" / "meta" / "info.json").read_bytes()
+    start, end = load_file(act_checkpoint / "model.safetensors"), load_file(out / "model.safetensors")
+    assert start.keys() == end.keys() and any(not np.array_equal(start[k], end[k]) for k in start)
+    without_state = tmp_path / "no-optimizer"
+    shutil.copytree(act_checkpoint, without_state)
+    (without_state / "optimizer_state.pt").unlink()
+    older = train_policy("lerobot-act", ENV, tmp_path / "from-older", demos=2, steps=1, batch_size=8,
+                         overrides=TINY_ACT, continue_from=without_state)
+    assert older.continued_from["optimizer_state"] is False and older.steps == 4
+    with pytest.raises(ConfigurationError, match=r"demos 2 \(asked 3\); batch_size 8 \(asked 4\)"):
+        train_policy("lerobot-act", ENV, tmp_path / "x", demos=3, steps=1, batch_size=4, overrides=TINY_ACT,
+                     continue_from=act_checkpoint)
     assert not (tmp_path / "x").exists()
 
 

@@ -7,6 +7,7 @@ A checkpoint folder holds what LeRobot itself saves, plus one sidecar::
     CKPT/policy_preprocessor.json        + *.safetensors: the normaliser with the demonstrations' statistics
     CKPT/policy_postprocessor.json       + *.safetensors: the action unnormaliser
     CKPT/failbench_policy.json           policy id, env, obs mode, training facts (demos, steps, seed, loss)
+    CKPT/optimizer_state.pt              the optimizer's state, for ``train-policy --continue-from``
     CKPT/demos/                          the LeRobotDataset v3.0 of expert demonstrations it was trained on
 
 Default sizes (from measurements on the 2-core machine): ACT dim_model 256,
@@ -56,6 +57,9 @@ class CheckpointInfo:
     seed: int
     final_loss: float
     overrides: dict[str, Any] = field(default_factory=dict)
+    #: For a checkpoint trained further: the checkpoint it continued, its steps and whether its optimizer
+    #: state was restored (``steps`` above is then the total). None for one trained from scratch.
+    continued_from: dict[str, Any] | None = None
 
     @property
     def envs(self) -> list[str]:

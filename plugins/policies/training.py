@@ -12,11 +12,20 @@ for the folder layout and the default sizes.
 
 Undertrained checkpoints (fewer ``steps`` or ``demos``) are how failbench
 gets policies with natural failures; see the README's recipe.
+
+A budget can grow without starting over: ``continue_from`` trains an existing
+checkpoint further, on its own demonstrations, from its weights and (when the
+checkpoint saved it, as every checkpoint written here does) its optimizer
+state. The continuation draws its batches and dropout from ``seed + steps
+already done``, so N + M steps continued are a valid M-step continuation, not
+a bit-identical copy of N + M steps from scratch.
 """
 
 from __future__ import annotations
 
+import json
 import random
+import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,23 +35,29 @@ import numpy as np
 from harness.atomic import atomic_directory
 from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo, make_config, policy_type
-from plugins.policies.demos import demo_repo_id, record_demos
+from plugins.policies.demos import DemoSummary, demo_repo_id, record_demos
 from plugins.policies.features import ObsMode
 
 #: Called as ``progress(stage, done, total, loss)``; stage is ``"demos"`` or ``"train"`` (loss None for demos).
 TrainProgress = Callable[[str, int, int, "float | None"], None]
 GRAD_CLIP_NORM = 10.0
+#: The optimizer's state, saved beside the weights so that training can be continued (``continue_from``).
+OPTIMIZER_STATE = "optimizer_state.pt"
 
 
 def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *, demos: int = 50, steps: int = 2000,
                  batch_size: int = 32, seed: int = 0, obs_mode: ObsMode = "state",
-                 overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None) -> CheckpointInfo:
+                 overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None,
+                 continue_from: str | Path | None = None) -> CheckpointInfo:
     """Record demonstrations, train ``policy_id`` (``lerobot-act`` or ``lerobot-diffusion``) and save it at ``out``.
 
     ``env_id`` may list several envs: a multitask policy, trained on ``demos``
     demonstrations of each (the Meta-World tasks tell the policy which task
     it is in through ``env_state``'s task one-hot). ``overrides`` set LeRobot
     config fields (``dim_model``, ``down_dims``, ``chunk_size``, ...). ``out`` must not exist.
+
+    ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, batch size, seed and
+    overrides; its ``steps`` more steps are trained and the new checkpoint records the total.
     """
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps
@@ -58,20 +73,38 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     env_ids = [env_id] if isinstance(env_id, str) else list(env_id)
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})
+    start = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, demos, 0, 0, batch_size, seed, float("nan"),
+                           overrides)
+    if continue_from is not None:
+        start = _continuable(CheckpointInfo.read(continue_from), start, Path(continue_from))
     with atomic_directory(out) as stage:
         total = demos * len(env_ids)
-        summary = record_demos(env_ids, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
-                               progress=lambda done: report("demos", done, total, None))
-        _seed_everything(seed)
+        if continue_from is None:
+            summary = record_demos(env_ids, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
+                                   progress=lambda done: report("demos", done, total, None))
+        else:
+            shutil.copytree(Path(continue_from) / "demos", stage / "demos")
+            summary = DemoSummary(stage / "demos", start.demos, start.demo_frames, start.demos)
+            report("demos", total, total, None)
+        run_seed = seed + start.steps
+        _seed_everything(run_seed)
         probe = LeRobotDataset(demo_repo_id(env_ids), root=summary.root)
         config = make_config(policy_id, probe.meta.features, **overrides)
         dataset = LeRobotDataset(demo_repo_id(env_ids), root=summary.root,
                                  delta_timestamps=resolve_delta_timestamps(config, probe.meta))
-        policy = get_policy_class(config.type)(config)
+        policy_class = get_policy_class(config.type)
+        if continue_from is None:
+            policy = policy_class(config)
+        else:
+            policy = policy_class.from_pretrained(str(continue_from), config=config, local_files_only=True)
         preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
         optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
+        saved_state = None if continue_from is None else Path(continue_from) / OPTIMIZER_STATE
+        optimizer_continued = saved_state is not None and saved_state.exists()
+        if optimizer_continued:
+            optimizer.load_state_dict(torch.load(saved_state, weights_only=True))
         loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=False,
-                                             generator=torch.Generator().manual_seed(seed))
+                                             generator=torch.Generator().manual_seed(run_seed))
         policy.train()
         loss_value, step = float("nan"), 0
         while step < steps:
@@ -93,10 +126,26 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         policy.save_pretrained(stage)
         preprocess.save_pretrained(stage)
         postprocess.save_pretrained(stage)
-        info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, summary.episodes, summary.frames, steps,
-                              batch_size, seed, loss_value, overrides)
+        torch.save(optimizer.state_dict(), stage / OPTIMIZER_STATE)
+        continued = None if continue_from is None else {
+            "checkpoint": str(continue_from), "steps": start.steps, "optimizer_state": optimizer_continued}
+        info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, summary.episodes, summary.frames,
+                              start.steps + steps, batch_size, seed, loss_value, overrides, continued)
         info.write(stage)
     return info
+
+
+def _continuable(saved: CheckpointInfo, requested: CheckpointInfo, folder: Path) -> CheckpointInfo:
+    """``saved`` if training ``requested`` may continue it; otherwise a ConfigurationError naming each field that differs."""
+    fields = ("policy", "env", "obs_mode", "demos", "batch_size", "seed", "overrides")
+    differ = [f"{name} {getattr(saved, name)!r} (asked {getattr(requested, name)!r})" for name in fields
+              if _as_saved(getattr(saved, name)) != _as_saved(getattr(requested, name))]
+    if differ:
+        raise ConfigurationError(f"{folder}: cannot continue this checkpoint, it was trained with "
+                                 f"{'; '.join(differ)}")
+    if not (folder / "demos").is_dir():
+        raise ConfigurationError(f"{folder}: cannot continue this checkpoint, its demos/ folder is missing")
+    return saved
 
 
 def _seed_everything(seed: int) -> None:
@@ -105,3 +154,8 @@ def _seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+
+
+def _as_saved(value: Any) -> Any:
+    """``value`` as the sidecar reads it back (tuples become lists), so saved and asked fields compare equal."""
+    return json.loads(json.dumps(value))

@@ -272,12 +272,16 @@ def train_policy_command(
     continue_from: Annotated[Optional[Path], typer.Option(
         help="Train this checkpoint --steps further (same policy, env, demos, batch size, seed and --set) "
              "instead of starting from scratch.")] = None,
+    reset_optimizer: Annotated[bool, typer.Option(
+        help="With --continue-from: start a fresh optimizer instead of restoring the checkpoint's state.")] = False,
 ) -> None:
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
     from harness import train_policy
 
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
-    continuation = {} if continue_from is None else {"continue_from": continue_from}
+    if reset_optimizer and continue_from is None:
+        raise typer.BadParameter("--reset-optimizer needs --continue-from", param_hint="--reset-optimizer")
+    continuation = {} if continue_from is None else {"continue_from": continue_from, "reset_optimizer": reset_optimizer}
     with _bar("loss") as bar:
         tasks = {"demos": bar.add_task("recording demos", total=demos * len(env), loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}

@@ -81,6 +81,11 @@ def test_training_continues_a_checkpoint_on_its_demos_and_records_the_total(act_
     older = train_policy("lerobot-act", ENV, tmp_path / "from-older", demos=2, steps=1, batch_size=8,
                          overrides=TINY_ACT, continue_from=without_state)
     assert older.continued_from["optimizer_state"] is False and older.steps == 4
+    reset = train_policy("lerobot-act", ENV, tmp_path / "reset", demos=2, steps=1, batch_size=8, overrides=TINY_ACT,
+                         continue_from=act_checkpoint, reset_optimizer=True)
+    assert reset.continued_from["optimizer_state"] is False
+    reset_weights, older_weights = (load_file(tmp_path / name / "model.safetensors") for name in ("reset", "from-older"))
+    assert all(np.array_equal(reset_weights[k], older_weights[k]) for k in reset_weights)  # a fresh optimizer either way
     with pytest.raises(ConfigurationError, match=r"demos 2 \(asked 3\); batch_size 8 \(asked 4\)"):
         train_policy("lerobot-act", ENV, tmp_path / "x", demos=3, steps=1, batch_size=4, overrides=TINY_ACT,
                      continue_from=act_checkpoint)

@@ -48,7 +48,7 @@ OPTIMIZER_STATE = "optimizer_state.pt"
 def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *, demos: int = 50, steps: int = 2000,
                  batch_size: int = 32, seed: int = 0, obs_mode: ObsMode = "state",
                  overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None,
-                 continue_from: str | Path | None = None) -> CheckpointInfo:
+                 continue_from: str | Path | None = None, reset_optimizer: bool = False) -> CheckpointInfo:
     """Record demonstrations, train ``policy_id`` (``lerobot-act`` or ``lerobot-diffusion``) and save it at ``out``.
 
     ``env_id`` may list several envs: a multitask policy, trained on ``demos``
@@ -57,7 +57,9 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     config fields (``dim_model``, ``down_dims``, ``chunk_size``, ...). ``out`` must not exist.
 
     ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, batch size, seed and
-    overrides; its ``steps`` more steps are trained and the new checkpoint records the total.
+    overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its optimizer
+    state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer reproduces a
+    continuation of a checkpoint written before optimizer states were saved.
     """
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps
@@ -100,7 +102,7 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
         optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
         saved_state = None if continue_from is None else Path(continue_from) / OPTIMIZER_STATE
-        optimizer_continued = saved_state is not None and saved_state.exists()
+        optimizer_continued = saved_state is not None and saved_state.exists() and not reset_optimizer
         if optimizer_continued:
             optimizer.load_state_dict(torch.load(saved_state, weights_only=True))
         loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True, drop_last=False,

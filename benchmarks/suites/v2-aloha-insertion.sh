@@ -11,8 +11,8 @@
 #                   embeddings are the raw state; 300 episodes of 400 steps at 50 Hz.
 #   act, aloha:insertion: LeRobot ACT (state mode) trained on 50 scripted demonstrations for FIRST_STEPS steps,
 #                   then continued (train-policy --continue-from) to ACT_STEPS in all, queried every step with
-#                   temporal ensembling; 300 episodes of 400 steps.
-# Run data: runs/v2-aloha-insertion/ (ckpt, store, run; FAILBENCH_V2_ALOHA_INSERTION_OUT moves it, and then the
+#                   temporal ensembling; 300 episodes of 400 steps, in a store of their own (store-act).
+# Run data: runs/v2-aloha-insertion/ (ckpt, store, store-act, run; FAILBENCH_V2_ALOHA_INSERTION_OUT moves it, and then the
 # matrix's [stores] entry must move with it); the board: leaderboards/v2-aloha-insertion/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -20,6 +20,7 @@ export HF_HUB_OFFLINE=1 HF_HOME="$PWD/.cache/huggingface" OMP_NUM_THREADS=1 MKL_
 FB=.venv/bin/failbench
 OUT=${FAILBENCH_V2_ALOHA_INSERTION_OUT:-runs/v2-aloha-insertion}
 STORE=$OUT/store
+STORE_ACT=$OUT/store-act
 FIRST_STEPS=12000
 ACT_STEPS=20000
 ACT=$OUT/ckpt/act-insertion-$ACT_STEPS
@@ -40,7 +41,7 @@ noisy_expert() {  # noisy_expert EPISODES SEED, on one core
 }
 act() {  # act EPISODES SEED, on one core
   $FB collect --env aloha:insertion --policy "lerobot-act:$ACT" --name act \
-    --episodes "$1" --seed "$2" --inject none --max-steps 400 --full-length --workers 1 --out "$STORE"
+    --episodes "$1" --seed "$2" --inject none --max-steps 400 --full-length --workers 1 --out "$STORE_ACT"
 }
 stage_collect() {  # two lanes of one core each
   { noisy_expert 150 0; act 150 0; } & local first=$!

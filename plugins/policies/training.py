@@ -35,7 +35,7 @@ import numpy as np
 from harness.atomic import atomic_directory
 from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo, make_config, policy_type
-from plugins.policies.demos import DemoSummary, demo_repo_id, record_demos
+from plugins.policies.demos import demo_repo_id, record_demos
 from plugins.policies.features import ObsMode
 
 #: Called as ``progress(stage, done, total, loss)``; stage is ``"demos"`` or ``"train"`` (loss None for demos).
@@ -75,33 +75,32 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     env_ids = [env_id] if isinstance(env_id, str) else list(env_id)
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})
-    start = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, demos, 0, 0, batch_size, seed, float("nan"),
-                           overrides)
-    if continue_from is not None:
-        start = _continuable(CheckpointInfo.read(continue_from), start, Path(continue_from))
+    previous = None if continue_from is None else _continuable(
+        Path(continue_from), policy=policy_id, env=",".join(env_ids), obs_mode=obs_mode, demos=demos,
+        batch_size=batch_size, seed=seed, overrides=overrides)
+    steps_done = 0 if previous is None else previous.steps
     with atomic_directory(out) as stage:
         total = demos * len(env_ids)
-        if continue_from is None:
+        if previous is None:
             summary = record_demos(env_ids, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
                                    progress=lambda done: report("demos", done, total, None))
+            demo_episodes, demo_frames = summary.episodes, summary.frames
         else:
             shutil.copytree(Path(continue_from) / "demos", stage / "demos")
-            summary = DemoSummary(stage / "demos", start.demos, start.demo_frames, start.demos)
+            demo_episodes, demo_frames = previous.demos, previous.demo_frames
             report("demos", total, total, None)
-        run_seed = seed + start.steps
+        run_seed = seed + steps_done
         _seed_everything(run_seed)
-        probe = LeRobotDataset(demo_repo_id(env_ids), root=summary.root)
+        probe = LeRobotDataset(demo_repo_id(env_ids), root=stage / "demos")
         config = make_config(policy_id, probe.meta.features, **overrides)
-        dataset = LeRobotDataset(demo_repo_id(env_ids), root=summary.root,
+        dataset = LeRobotDataset(demo_repo_id(env_ids), root=stage / "demos",
                                  delta_timestamps=resolve_delta_timestamps(config, probe.meta))
         policy_class = get_policy_class(config.type)
-        if continue_from is None:
-            policy = policy_class(config)
-        else:
-            policy = policy_class.from_pretrained(str(continue_from), config=config, local_files_only=True)
+        policy = policy_class(config) if previous is None else policy_class.from_pretrained(
+            str(continue_from), config=config, local_files_only=True)
         preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
         optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
-        saved_state = None if continue_from is None else Path(continue_from) / OPTIMIZER_STATE
+        saved_state = None if previous is None else Path(continue_from) / OPTIMIZER_STATE
         optimizer_continued = saved_state is not None and saved_state.exists() and not reset_optimizer
         if optimizer_continued:
             optimizer.load_state_dict(torch.load(saved_state, weights_only=True))
@@ -129,19 +128,20 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         preprocess.save_pretrained(stage)
         postprocess.save_pretrained(stage)
         torch.save(optimizer.state_dict(), stage / OPTIMIZER_STATE)
-        continued = None if continue_from is None else {
-            "checkpoint": str(continue_from), "steps": start.steps, "optimizer_state": optimizer_continued}
-        info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, summary.episodes, summary.frames,
-                              start.steps + steps, batch_size, seed, loss_value, overrides, continued)
+        continued = None if previous is None else {
+            "checkpoint": str(continue_from), "steps": steps_done, "optimizer_state": optimizer_continued}
+        info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, demo_episodes, demo_frames,
+                              steps_done + steps, batch_size, seed, loss_value, overrides, continued)
         info.write(stage)
     return info
 
 
-def _continuable(saved: CheckpointInfo, requested: CheckpointInfo, folder: Path) -> CheckpointInfo:
-    """``saved`` if training ``requested`` may continue it; otherwise a ConfigurationError naming each field that differs."""
-    fields = ("policy", "env", "obs_mode", "demos", "batch_size", "seed", "overrides")
-    differ = [f"{name} {getattr(saved, name)!r} (asked {getattr(requested, name)!r})" for name in fields
-              if _as_saved(getattr(saved, name)) != _as_saved(getattr(requested, name))]
+def _continuable(folder: Path, **requested: Any) -> CheckpointInfo:
+    """The sidecar of ``folder`` if a training with the ``requested`` sidecar fields may continue it; otherwise a
+    ConfigurationError naming each field that differs."""
+    saved = CheckpointInfo.read(folder)
+    differ = [f"{name} {getattr(saved, name)!r} (asked {value!r})" for name, value in requested.items()
+              if _as_saved(getattr(saved, name)) != _as_saved(value)]
     if differ:
         raise ConfigurationError(f"{folder}: cannot continue this checkpoint, it was trained with "
                                  f"{'; '.join(differ)}")

@@ -187,6 +187,22 @@ class RunManifest:
                                     f"{found}; rerun `failbench run` with the same matrix to rewrite it")
         return cls(**data)
 
+    def planned_slots(self) -> set[tuple[str, str, int]]:
+        """The (protocol, detector label, seed) slots that the run's matrix plans, the ones its report covers.
+
+        A run folder keeps cells that a later, narrower matrix no longer plans (a protocol, detector or seed
+        taken out); they are not part of this run. The matrix was validated when the run wrote it, so it is
+        rebuilt here without validation, which would need every detector plugin installed.
+        """
+        from harness.protocols.matrix import DetectorConfig, Matrix, ProtocolConfig, expand
+
+        matrix = Matrix.model_construct(**{**self.matrix,
+                                           "protocols": [ProtocolConfig.model_construct(**protocol)
+                                                         for protocol in self.matrix["protocols"]],
+                                           "detectors": [DetectorConfig.model_construct(**detector)
+                                                         for detector in self.matrix["detectors"]]})
+        return {cell.slot for cell in expand(matrix)}
+
 
 @dataclass(frozen=True)
 class RunSummary:

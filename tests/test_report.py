@@ -28,7 +28,7 @@ from harness.leaderboard.site import SORT_SCRIPT
 from harness.leaderboard.views import Section, sort_key
 from harness.protocols import load_matrix, load_results, run_matrix
 import harness
-from harness.report import write_report
+from harness.report import build_tables, write_report
 from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
 from harness.report.terminal import MISSING
 
@@ -171,6 +171,39 @@ def _chromium(page, screenshot):
                    check=True)
     console = [line for line in dom.stderr.splitlines() if ":CONSOLE" in line]
     return dom.stdout, console
+
+
+def test_cells_a_narrower_matrix_no_longer_plans_are_listed_and_read_by_no_table(run, tmp_path):
+    """A run folder rerun with a detector taken out of its matrix keeps that detector's cells (they cost
+    compute); its report and board read none of them, and list each one as not in the matrix."""
+    assert MATRIX.endswith('[[detectors]]\nid = "stac"\n')
+    narrowed = tmp_path / "run"
+    shutil.copytree(run, narrowed)
+    (tmp_path / "narrow.toml").write_text(MATRIX.removesuffix('[[detectors]]\nid = "stac"\n')
+                                          .replace('main = "store"', f'main = "{run.parent / "store"}"'))
+    run_matrix(load_matrix(tmp_path / "narrow.toml"), narrowed)
+    stac_cells = [r for r in load_results(narrowed) if r.detector == "stac"]
+    assert len(stac_cells) == 3 * 2  # kept in the folder: 3 protocols x 2 seeds
+
+    full, narrow = build_tables(run, read_stores=False), build_tables(narrowed, read_stores=False)
+    for name in ("auc", "alpha", "calibration", "ranking", "latency"):
+        table = narrow.tables[name]
+        column = "detector" if "detector" in table.columns else table.index.name
+        detectors = set(table[column]) if column in table.columns else set(table.index)
+        assert "stac" not in detectors, name
+    kept = full.tables["auc"][full.tables["auc"]["detector"] != "stac"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(narrow.tables["auc"].reset_index(drop=True), kept)
+
+    status = narrow.tables["status"]
+    listed = status[status["status"] == "not in matrix"]
+    assert set(listed["detector"]) == {"stac"} and len(listed) == len(stac_cells)
+    assert all(cell.cell in reason for cell, reason in zip(sorted(stac_cells, key=lambda c: c.cell),
+                                                            sorted(listed["reason"], key=lambda r: r.split()[1])))
+
+    board = tmp_path / "board"
+    publish(narrowed, board, store_figures=False)
+    assert not (board / "detectors" / "stac.html").exists() and (board / "detectors" / "gru-h_a.html").exists()
+    assert "not in matrix" in (board / "README.md").read_text()
 
 
 def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from harness.report import Report, slug
-from harness.report.frame import RULE_NAMES
+from harness.report.frame import RULE_NAMES, UNPLANNED
 from harness.report.tables import TIED_PAIRS_MARK, mean_std_pivot
 from harness.report.terminal import MISSING
 
@@ -346,4 +346,5 @@ def build_views(report: Report, header: dict[str, Any]) -> Views:
     status = report.tables["status"]
     auc = report.tables["auc"]
     protocols = sorted(set(auc["protocol_label"]))
-    return Views(header, report, sorted(set(status["detector"])), protocols)
+    planned = status[status["status"] != UNPLANNED]  # a cell the matrix no longer plans gets no detector page
+    return Views(header, report, sorted(set(planned["detector"])), protocols)

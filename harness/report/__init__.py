@@ -66,12 +66,15 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
     """The report's tables, the frames the sections read, and the sections that applied (in
     ``report.sections`` order)."""
     run_result = read_run(run_dir)
-    manifest, results = run_result.manifest, run_result.cells
+    manifest = run_result.manifest
+    planned = manifest.planned_slots()
+    results = [r for r in run_result.cells if (r.protocol, r.detector, r.seed) in planned]
+    unplanned = [r for r in run_result.cells if (r.protocol, r.detector, r.seed) not in planned]
     cells = cells_frame(results)
     rollouts = tables.with_pooled(rollouts_frame(run_dir, results))
     pooled = tables.pooled_scores(cells, rollouts)
     built = {
-        "status": status_frame(results),
+        "status": status_frame(results, unplanned),
         "plugins": plugins_frame(results),
         "ranking": tables.ranking_table(pooled),
         "auc": tables.auc_table(cells, pooled),

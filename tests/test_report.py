@@ -30,6 +30,7 @@ from harness.protocols import load_matrix, load_results, run_matrix
 import harness
 from harness.report import build_tables, write_report
 from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
+from harness.report.frame import UNPLANNED
 from harness.report.terminal import MISSING
 
 MATRIX = """
@@ -187,23 +188,19 @@ def test_cells_a_narrower_matrix_no_longer_plans_are_listed_and_read_by_no_table
 
     full, narrow = build_tables(run, read_stores=False), build_tables(narrowed, read_stores=False)
     for name in ("auc", "alpha", "calibration", "ranking", "latency"):
-        table = narrow.tables[name]
-        column = "detector" if "detector" in table.columns else table.index.name
-        detectors = set(table[column]) if column in table.columns else set(table.index)
-        assert "stac" not in detectors, name
+        assert "stac" not in set(narrow.tables[name].reset_index()["detector"]), name
     kept = full.tables["auc"][full.tables["auc"]["detector"] != "stac"].reset_index(drop=True)
     pd.testing.assert_frame_equal(narrow.tables["auc"].reset_index(drop=True), kept)
 
     status = narrow.tables["status"]
-    listed = status[status["status"] == "not in matrix"]
-    assert set(listed["detector"]) == {"stac"} and len(listed) == len(stac_cells)
-    assert all(cell.cell in reason for cell, reason in zip(sorted(stac_cells, key=lambda c: c.cell),
-                                                            sorted(listed["reason"], key=lambda r: r.split()[1])))
+    listed = status[status["status"] == UNPLANNED]
+    assert set(listed["detector"]) == {"stac"}
+    assert sorted(reason.split()[1] for reason in listed["reason"]) == sorted(cell.cell for cell in stac_cells)
 
     board = tmp_path / "board"
     publish(narrowed, board, store_figures=False)
     assert not (board / "detectors" / "stac.html").exists() and (board / "detectors" / "gru-h_a.html").exists()
-    assert "not in matrix" in (board / "README.md").read_text()
+    assert UNPLANNED in (board / "README.md").read_text()
 
 
 def test_publish_writes_a_leaderboard_that_chromium_renders(run, tmp_path):

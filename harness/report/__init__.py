@@ -68,8 +68,9 @@ def _build(run_dir: str | os.PathLike[str], *, read_stores: bool, seed: int, pro
     run_result = read_run(run_dir)
     manifest = run_result.manifest
     planned = manifest.planned_slots()
-    results = [r for r in run_result.cells if (r.protocol, r.detector, r.seed) in planned]
-    unplanned = [r for r in run_result.cells if (r.protocol, r.detector, r.seed) not in planned]
+    results, unplanned = [], []
+    for result in run_result.cells:
+        (results if result.slot in planned else unplanned).append(result)
     cells = cells_frame(results)
     rollouts = tables.with_pooled(rollouts_frame(run_dir, results))
     pooled = tables.pooled_scores(cells, rollouts)

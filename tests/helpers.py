@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -45,3 +48,12 @@ class EnvCache:
         for env in self._envs.values():
             env.close()
         self._envs.clear()
+
+
+def suite_script(name: str) -> ModuleType:
+    """A script of benchmarks/suites, imported as a module."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "suites" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -12,6 +12,7 @@ from safetensors.numpy import load_file
 
 import harness
 from harness.collect import EpisodeSpec, run_episode
+from harness.collect.episode import expert_policy
 from harness.collect.collector import PolicyRef, plan, to_rollout
 from harness.collect.fingerprint import checkpoint_sha256
 from harness.data import RolloutStore
@@ -19,7 +20,7 @@ from harness.data.summary import embedding_rate
 from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo
 from plugins.policies.training import train_policy
-from tests.helpers import TINY_ACT, TINY_DIFFUSION
+from tests.helpers import TINY_ACT, TINY_DIFFUSION, suite_script
 
 ENV = "pybullet:pick_cube"
 
@@ -200,6 +201,41 @@ def test_collected_meta_records_embedding_rate_and_checkpoint_hash(act_checkpoin
     copy = shutil.copytree(act_checkpoint, tmp_path / "act-copy")
     assert checkpoint_sha256(str(copy)) == digest  # the content, not the path
     assert checkpoint_sha256(str(diffusion_checkpoint)) != digest
+
+
+class _Offset:
+    """A policy acting as ``policy`` does plus ``offset``."""
+
+    def __init__(self, policy, offset: np.ndarray) -> None:
+        self.policy, self.offset = policy, offset
+
+    def reset(self, seed: int) -> None:
+        self.policy.reset(seed)
+
+    def act(self, obs):
+        return np.asarray(self.policy.act(obs), np.float64) + self.offset
+
+
+def test_policy_fit_check_finds_no_error_in_the_expert_on_its_own_demos(act_checkpoint):
+    """benchmarks/suites/policy_fit_check.py reads a checkpoint's demos back in step order, with the observation
+    keys the policy acts on: the scripted expert, fed its own demos, repeats their actions (error 0); an action
+    one standard deviation off in every dimension scores 1; the expert does not drift from itself."""
+    check = suite_script("policy_fit_check")
+    demos = check.demo_episodes(act_checkpoint, 5)
+    assert len(demos) == 2 and all(len(actions) == len(demo["state"]) for demo, actions in demos)
+    scale = np.asarray(json.loads((act_checkpoint / "demos/meta/stats.json").read_text())["action"]["std"]) + 1e-6
+    env = EpisodeSpec(ENV, 0).make_env()
+    expert = expert_policy(env)
+    for demo in demos:
+        assert check.action_error(expert, demo, 0, scale) < 1e-10
+        assert np.isclose(check.action_error(_Offset(expert, scale), demo, 0, scale), 1.0)
+    observations, actions = demos[0]
+    one_step_late = ({key: values[:-1] for key, values in observations.items()}, actions[1:])
+    assert check.action_error(expert, one_step_late, 0, scale) > 1e-4
+    run = run_episode(EpisodeSpec(ENV, 3), env=env)
+    env.close()
+    assert check.drift(run, run, [0, 10, 10_000])[:2] == [0.0, 0.0]
+    assert np.isnan(check.drift(run, run, [10_000])[0])
 
 
 def _observation_changed(result) -> np.ndarray:

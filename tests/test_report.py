@@ -32,6 +32,7 @@ from harness.report import build_tables, write_report
 from harness.report.dashboard import DashboardError, episode_view, write_dashboard, write_gallery
 from harness.report.frame import UNPLANNED
 from harness.report.terminal import MISSING
+from tests.helpers import suite_script
 
 MATRIX = """
 name = "report-test"
@@ -418,29 +419,18 @@ def test_cli_report_publish_and_dashboard(run, tmp_path):
     assert result.exit_code == 2 and "no matrix.json" in result.output
 
 
-def _suite_script(name: str):
-    """A script of benchmarks/suites, imported as a module."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "suites" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_comparing_a_run_with_itself_gives_a_zero_gap_on_every_protocol_it_ran(run):
     """benchmarks/suites/compare_runs.py pairs each cell with the other run's of the same protocol and seed, of
     the same detector or of another one named for the "before" run."""
-    table = _suite_script("compare_runs").compare(str(run), str(run), "stac")
+    table = suite_script("compare_runs").compare(str(run), str(run), "stac")
     ran = {r.protocol_label for r in load_results(run) if r.ok and r.detector == "stac"}
     assert set(table.index) == ran and len(ran) >= 2
     assert (table["auc_before"] == table["auc_after"]).all() and (table["gap"] == 0).all()
     assert (table["verdict"] == "indistinguishable").all() and (table["n"] == 2).all()
     assert (table["fit_s before"] == table["fit_s after"]).all() and (table["fit_s after"] >= 0).all()
     with pytest.raises(SystemExit, match="no finished cell of detector 'nothing'"):
-        _suite_script("compare_runs").compare(str(run), str(run), "nothing")
-    against = _suite_script("compare_runs").compare(str(run), str(run), "stac", "logreg[h_a]")
+        suite_script("compare_runs").compare(str(run), str(run), "nothing")
+    against = suite_script("compare_runs").compare(str(run), str(run), "stac", "logreg[h_a]")
     logreg = {r.protocol_label for r in load_results(run) if r.ok and r.detector == "logreg[h_a]"}
     assert set(against.index) == ran & logreg and len(against) >= 1
     assert (against["auc_after"] == table.loc[against.index, "auc_after"]).all()
@@ -451,7 +441,7 @@ def test_comparing_two_reports_lines_up_auc_and_tnr_per_detector_and_protocol(ru
     """benchmarks/suites/compare_reports.py reads two report folders; a report against itself shows the same
     AUC and TNR before and after, and a detector the reports do not hold is named."""
     write_report(run, tmp_path / "r", store_figures=False)
-    compare = _suite_script("compare_reports").compare
+    compare = suite_script("compare_reports").compare
     alphas = tuple(sorted(set(pd.read_csv(tmp_path / "r" / "alpha.csv")["alpha"])))
     table = compare(tmp_path / "r", tmp_path / "r", ["stac", "tri-info[window=10]"], alphas)
     auc = pd.read_csv(tmp_path / "r" / "auc.csv").set_index(["detector", "protocol_label"])
@@ -470,7 +460,7 @@ def test_comparing_two_reports_lines_up_auc_and_tnr_per_detector_and_protocol(ru
 def test_findings_pairs_each_swept_window_and_k_with_the_default_at_the_other_held():
     """A k sweep at the default W pairs each k with the triplet at the most common k (5) and the same W; the W
     sweep pairs only with the default W at the same k; a single-metric GRU is in neither."""
-    findings = _suite_script("findings")
+    findings = suite_script("findings")
     triplet = ",".join(TRIPLET)
     cells = pd.DataFrame([
         {"detector": "tri-info[window=10]", "model": "GRU", "metrics": triplet, "window": 10, "k": 5},
@@ -490,7 +480,7 @@ def test_findings_pairs_each_ablation_comparison_and_prints_its_paired_gaps(run,
     the h_a LogReg; the triplet at W = 20 against the most common W, 10) and prints each with its interval."""
     from harness.rundir import read_results
 
-    findings = _suite_script("findings")
+    findings = suite_script("findings")
     results = read_results(run)
     pairs = findings.comparison_pairs(findings.signal_cells(findings.cells_frame(results)))
     assert pairs == {"GRU against LogReg": [("gru[h_a]", "logreg[h_a]")], "triplet against all eight": [],
@@ -516,7 +506,7 @@ def test_findings_ranks_the_default_detectors_and_lists_the_references_after_the
                            "kind": k, "ood": o, "auc": a} for i, (d, r, k, o, a) in enumerate(rows)]
                          + [{"rule": "fcp", "cell": "v", "detector": "strong + x", "detector_id": "strong",
                              "reference": None, "kind": "ct", "ood": True, "auc": 0.99}])
-    table = _suite_script("findings").detectors_by_protocol_kind(cells)
+    table = suite_script("findings").detectors_by_protocol_kind(cells)
     assert list(table.index) == ["strong", "weak", "oracle (ceiling)", "chance (floor)"]
     assert table["OOD rank"].tolist()[:2] == [1, 2] and table["OOD rank"].iloc[2:].isna().all()
     assert table.loc["oracle (ceiling)", "OOD"] == 0.7 and table.loc["strong", "id"] == 0.8

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 
 import pandas as pd
 
@@ -60,15 +61,15 @@ def cells_frame(results: list[CellResult]) -> pd.DataFrame:
 UNPLANNED = "not in matrix"
 
 
-def status_frame(results: list[CellResult], unplanned: list[CellResult] = ()) -> pd.DataFrame:
+def status_frame(results: Sequence[CellResult], unplanned: Sequence[CellResult] = ()) -> pd.DataFrame:
     """Every cell with its status and, for ``n/a`` and ``error``, the reason; then each cell of the folder
     that the run's matrix no longer plans, which no other table reads, so that none is dropped unsaid."""
-    rows = [{"protocol": r.protocol_label, "detector": r.detector, "seed": r.seed, "status": r.status.value,
-             "reason": r.reason or ""} for r in results]
-    rows += [{"protocol": r.protocol_label, "detector": r.detector, "seed": r.seed, "status": UNPLANNED,
-              "reason": f"cell {r.cell} ({r.status.value}) is left in the run folder, but the run's matrix "
-                        f"no longer plans it; no table reads it"} for r in unplanned]
-    return pd.DataFrame(rows, columns=["protocol", "detector", "seed", "status", "reason"])
+    rows = [(r, r.status.value, r.reason or "") for r in results]
+    rows += [(r, UNPLANNED, f"cell {r.cell} ({r.status.value}) is left in the run folder, but the run's matrix "
+                            f"no longer plans it; no table reads it") for r in unplanned]
+    return pd.DataFrame([{"protocol": r.protocol_label, "detector": r.detector, "seed": r.seed, "status": status,
+                          "reason": reason} for r, status, reason in rows],
+                        columns=["protocol", "detector", "seed", "status", "reason"])
 
 
 PLUGIN_COLUMNS = ["detector", "detector_id", "distribution", "version", "code", "summary", "params"]

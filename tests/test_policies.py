@@ -221,9 +221,10 @@ def test_policy_fit_check_finds_no_error_in_the_expert_on_its_own_demos(act_chec
     keys the policy acts on: the scripted expert, fed its own demos, repeats their actions (error 0); an action
     one standard deviation off in every dimension scores 1; the expert does not drift from itself."""
     check = suite_script("policy_fit_check")
-    demos = check.demo_episodes(act_checkpoint, 5)
+    dataset = check.demo_dataset(act_checkpoint)
+    demos = check.demo_episodes(dataset, 5)
     assert len(demos) == 2 and all(len(actions) == len(demo["state"]) for demo, actions in demos)
-    scale = np.asarray(json.loads((act_checkpoint / "demos/meta/stats.json").read_text())["action"]["std"]) + 1e-6
+    scale = check.action_scale(dataset)
     env = EpisodeSpec(ENV, 0).make_env()
     expert = expert_policy(env)
     for demo in demos:

@@ -22,33 +22,45 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from harness import make_policy
-from harness.collect.episode import EpisodeResult, EpisodeSpec, run_episode
+from harness.collect.episode import EpisodeResult, EpisodeSpec, Policy, run_episode
 from plugins.policies.checkpoints import CheckpointInfo
+from plugins.policies.demos import demo_repo_id
 from plugins.policies.features import ACTION, OBS_KEY, observation_features
 
 Episode = tuple[dict[str, np.ndarray], np.ndarray]  # per-step observations (by observation key), actions
 
 
-def demo_episodes(checkpoint: Path, count: int) -> list[Episode]:
-    """The first ``count`` training demonstrations of ``checkpoint``, as observations and actions per step."""
-    table = pq.read_table(sorted((checkpoint / "demos" / "data").glob("*/*.parquet"))).to_pandas()
+def demo_dataset(checkpoint: Path) -> Any:
+    """The checkpoint's demonstrations, loaded as its trainer loaded them (:mod:`plugins.policies.training`)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(demo_repo_id(CheckpointInfo.read(checkpoint).envs), root=checkpoint / "demos")
+
+
+def demo_episodes(dataset: Any, count: int) -> list[Episode]:
+    """The first ``count`` demonstrations of ``dataset``, as observations and actions per step."""
+    frames = dataset.hf_dataset.to_pandas()
     features = observation_features("state")
     episodes = []
-    for index in sorted(table["episode_index"].unique())[:count]:
-        rows = table[table["episode_index"] == index].sort_values("frame_index")
+    for index in sorted(frames["episode_index"].unique())[:count]:
+        rows = frames[frames["episode_index"] == index].sort_values("frame_index")
         observations = {OBS_KEY[name]: np.stack(rows[name].to_numpy()).astype(np.float32) for name in features}
         episodes.append((observations, np.stack(rows[ACTION].to_numpy()).astype(np.float32)))
     return episodes
 
 
-def action_error(policy, episode: Episode, seed: int, scale: np.ndarray) -> float:
+def action_scale(dataset: Any) -> np.ndarray:
+    """The demonstrations' per-dimension action standard deviation, the unit of :func:`action_error`."""
+    return np.asarray(dataset.meta.stats[ACTION]["std"], np.float64).reshape(-1) + 1e-6
+
+
+def action_error(policy: Policy, episode: Episode, seed: int, scale: np.ndarray) -> float:
     """Teacher-forced mean squared action error of ``policy`` over one episode, per dimension in units of ``scale``."""
     observations, actions = episode
     policy.reset(seed)
@@ -76,16 +88,17 @@ def main() -> None:
     if info.obs_mode != "state":
         raise SystemExit(f"{args.checkpoint}: obs_mode {info.obs_mode!r}; this check reads state-mode demos only")
     options = {key: json.loads(value) for key, value in (option.split("=", 1) for option in args.option)}
-    stats = json.loads((args.checkpoint / "demos" / "meta" / "stats.json").read_text())
-    scale = np.asarray(stats[ACTION]["std"], np.float64) + 1e-6
+    dataset = demo_dataset(args.checkpoint)
+    scale = action_scale(dataset)
     env_options = {"obs_mode": "state"}
     env = EpisodeSpec(info.env, 0, env_options=env_options).make_env()
-    new_policy: Callable[..., object] = lambda _env=None: make_policy(
-        info.policy, checkpoint=str(args.checkpoint), **options)
+    def new_policy(_env: object = None) -> Policy:  # an EpisodeSpec policy factory
+        return make_policy(info.policy, checkpoint=str(args.checkpoint), **options)
+
     policy = new_policy()
 
     demos = [action_error(policy, episode, index, scale)
-             for index, episode in enumerate(demo_episodes(args.checkpoint, args.demos))]
+             for index, episode in enumerate(demo_episodes(dataset, args.demos))]
     print(f"{args.checkpoint.name} {options or ''}")
     print(f"  demos     action error {np.mean(demos):.4f}  per episode {np.round(demos, 4).tolist()}")
     held_out, drifts, outcomes = [], [], []

@@ -270,10 +270,15 @@ def train_policy_command(
     config: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Override a LeRobot config field, KEY=VALUE with a JSON value (repeatable).")] = None,
     continue_from: Annotated[Optional[Path], typer.Option(
-        help="Train this checkpoint --steps further (same policy, env, demos, batch size, seed and --set) "
+        help="Train this checkpoint --steps further (same policy, env, demos, demo noise, batch size, seed and --set) "
              "instead of starting from scratch.")] = None,
     reset_optimizer: Annotated[bool, typer.Option(
         help="With --continue-from: start a fresh optimizer instead of restoring the checkpoint's state.")] = False,
+    demo_noise: Annotated[float, typer.Option(
+        help="Standard deviation (normalised action units) of noise on the expert's executed actions while its "
+             "commanded ones are recorded; 0 records clean demonstrations.")] = 0.0,
+    demo_noise_steps: Annotated[float, typer.Option(
+        help="Correlation time of that noise in steps (1: independent per step).")] = 1.0,
 ) -> None:
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
     from harness import train_policy
@@ -281,7 +286,12 @@ def train_policy_command(
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
     if reset_optimizer and continue_from is None:
         raise typer.BadParameter("--reset-optimizer needs --continue-from", param_hint="--reset-optimizer")
-    continuation = {} if continue_from is None else {"continue_from": continue_from, "reset_optimizer": reset_optimizer}
+    options: dict[str, Any] = {} if continue_from is None else {"continue_from": continue_from,
+                                                                "reset_optimizer": reset_optimizer}
+    if demo_noise < 0 or demo_noise_steps < 1:
+        raise typer.BadParameter("--demo-noise must be >= 0 and --demo-noise-steps >= 1", param_hint="--demo-noise")
+    if demo_noise > 0:
+        options["demo_noise"] = {"std": demo_noise, "correlation_steps": demo_noise_steps}
     with _bar("loss") as bar:
         tasks = {"demos": bar.add_task("recording demos", total=demos * len(env), loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}
@@ -289,8 +299,9 @@ def train_policy_command(
         def report(stage: str, done: int, total: int, loss: float | None) -> None:
             bar.update(tasks[stage], completed=done, total=total, loss="" if loss is None else f"loss {loss:.4f}")
 
-        info = train_policy(policy, env[0] if len(env) == 1 else env, out, demos=demos, steps=steps, batch_size=batch_size, seed=seed,
-                            obs_mode=obs_mode, overrides=overrides, progress=report, **continuation)
+        info = train_policy(policy, env[0] if len(env) == 1 else env, out, demos=demos, steps=steps,
+                            batch_size=batch_size, seed=seed, obs_mode=obs_mode, overrides=overrides,
+                            progress=report, **options)
     console.print(f"{policy} trained on {info.demos} demos ({info.demo_frames} frames) of {', '.join(env)} for "
                   f"{info.steps} steps, final loss {info.final_loss:.4f} -> {out}")
 

@@ -60,6 +60,9 @@ class CheckpointInfo:
     #: For a checkpoint trained further: the checkpoint it continued, its steps and whether its optimizer
     #: state was restored (``steps`` above is then the total). None for one trained from scratch.
     continued_from: dict[str, Any] | None = None
+    #: The noise on the expert's executed actions while its demonstrations were recorded
+    #: (:class:`plugins.policies.demo_noise.DemoNoise`'s fields); None for clean demonstrations.
+    demo_noise: dict[str, float] | None = None
 
     @property
     def envs(self) -> list[str]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from harness.collect import EpisodeResult, EpisodeSpec, run_episode
 from harness.data.lerobot_format import LeRobotEpisode, write_lerobot_episodes
+from plugins.policies.demo_noise import DemoNoise, NoisyExecution
 from plugins.policies.features import ObsMode, dataset_columns, dataset_features
 
 #: Give up when this many times the requested number of demonstrations were tried without enough successes.
@@ -25,15 +26,18 @@ class DemoSummary:
 
 
 def record_demos(env_ids: str | Sequence[str], episodes: int, root: str | Path, *, seed: int = 0,
-                 obs_mode: ObsMode = "state", progress: Callable[[int], None] | None = None) -> DemoSummary:
+                 obs_mode: ObsMode = "state", noise: DemoNoise | None = None,
+                 progress: Callable[[int], None] | None = None) -> DemoSummary:
     """Run each env's scripted expert on seeds ``seed, seed + 1, ...`` and keep ``episodes`` successful ones per env.
 
     Only successes are demonstrations; failed expert episodes are skipped.
     Several envs (a multitask policy's tasks) go into one dataset, each
     episode's task string its env id; they must share observation shapes,
     action size and control rate. The dataset's ``repo_id`` is
-    :func:`demo_repo_id`. ``progress(k)`` is called after each kept episode
-    (k counts over all envs).
+    :func:`demo_repo_id`. With ``noise``, the expert's executed actions are
+    perturbed and its commanded ones recorded (:mod:`plugins.policies.demo_noise`);
+    success is judged on the perturbed episode. ``progress(k)`` is called after
+    each kept episode (k counts over all envs).
     """
     env_ids = [env_ids] if isinstance(env_ids, str) else list(env_ids)
     if episodes < 1:
@@ -44,7 +48,8 @@ def record_demos(env_ids: str | Sequence[str], episodes: int, root: str | Path, 
     kept: list[tuple[str, EpisodeResult]] = []
     attempts, rates = 0, dict[str, int]()
     for env_id in env_ids:
-        results, tried = _record_one(env_id, episodes, seed, obs_mode, rates, lambda done: report(len(kept) + done))
+        results, tried = _record_one(env_id, episodes, seed, obs_mode, noise, rates,
+                                     lambda done: report(len(kept) + done))
         if kept and _layout(results[0]) != _layout(kept[0][1]):
             raise ValueError(f"{env_id}: observations and actions {_layout(results[0])} differ from "
                              f"{kept[0][0]}'s {_layout(kept[0][1])}; a multitask dataset needs one layout")
@@ -68,11 +73,13 @@ def demo_repo_id(env_ids: Sequence[str]) -> str:
     return env_ids[0].replace(":", "/") if len(env_ids) == 1 else "failbench/multitask"
 
 
-def _record_one(env_id: str, episodes: int, seed: int, obs_mode: ObsMode, rates: dict[str, int],
-                progress: Callable[[int], None]) -> tuple[list[EpisodeResult], int]:
+def _record_one(env_id: str, episodes: int, seed: int, obs_mode: ObsMode, noise: DemoNoise | None,
+                rates: dict[str, int], progress: Callable[[int], None]) -> tuple[list[EpisodeResult], int]:
     """``episodes`` successful expert episodes of one env and the seeds tried. The env's control rate (steps per
     second) is added to ``rates``, and must equal the earlier envs' (checked before anything is recorded)."""
     env = EpisodeSpec(env_id, seed, env_options={"obs_mode": obs_mode}).make_env()
+    if noise is not None:
+        env = NoisyExecution(env, noise)
     rates[env_id] = int(env.metadata["render_fps"])  # 20 on the Panda, 50 on ALOHA, 80 on Sawyer
     if len(set(rates.values())) > 1:
         env.close()

@@ -23,10 +23,11 @@ a bit-identical copy of N + M steps from scratch.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import random
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ import numpy as np
 from harness.atomic import atomic_directory
 from harness.errors import ConfigurationError
 from plugins.policies.checkpoints import CheckpointInfo, make_config, policy_type
+from plugins.policies.demo_noise import DemoNoise
 from plugins.policies.demos import demo_repo_id, record_demos
 from plugins.policies.features import ObsMode
 
@@ -48,16 +50,20 @@ OPTIMIZER_STATE = "optimizer_state.pt"
 def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *, demos: int = 50, steps: int = 2000,
                  batch_size: int = 32, seed: int = 0, obs_mode: ObsMode = "state",
                  overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None,
-                 continue_from: str | Path | None = None, reset_optimizer: bool = False) -> CheckpointInfo:
+                 continue_from: str | Path | None = None, reset_optimizer: bool = False,
+                 demo_noise: DemoNoise | Mapping[str, float] | None = None) -> CheckpointInfo:
     """Record demonstrations, train ``policy_id`` (``lerobot-act`` or ``lerobot-diffusion``) and save it at ``out``.
 
     ``env_id`` may list several envs: a multitask policy, trained on ``demos``
     demonstrations of each (the Meta-World tasks tell the policy which task
     it is in through ``env_state``'s task one-hot). ``overrides`` set LeRobot
     config fields (``dim_model``, ``down_dims``, ``chunk_size``, ...). ``out`` must not exist.
+    ``demo_noise`` perturbs the expert's executed actions while its commanded
+    ones are recorded (:mod:`plugins.policies.demo_noise`), for demonstrations
+    that show the way back to the expert's path.
 
-    ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, batch size, seed and
-    overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its optimizer
+    ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, demo noise, batch size,
+    seed and overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its optimizer
     state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer reproduces a
     continuation of a checkpoint written before optimizer states were saved.
     """
@@ -73,16 +79,18 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         raise ConfigurationError(f"steps and batch_size must be >= 1, got {steps} and {batch_size}")
     policy_type(policy_id)
     env_ids = [env_id] if isinstance(env_id, str) else list(env_id)
+    if isinstance(demo_noise, Mapping):
+        demo_noise = DemoNoise(**demo_noise)
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})
     previous = None if continue_from is None else _continuable(
         Path(continue_from), policy=policy_id, env=",".join(env_ids), obs_mode=obs_mode, demos=demos,
-        batch_size=batch_size, seed=seed, overrides=overrides)
+        batch_size=batch_size, seed=seed, overrides=overrides, demo_noise=_noise_fields(demo_noise))
     steps_done = 0 if previous is None else previous.steps
     with atomic_directory(out) as stage:
         total = demos * len(env_ids)
         if previous is None:
-            summary = record_demos(env_ids, demos, stage / "demos", seed=seed, obs_mode=obs_mode,
+            summary = record_demos(env_ids, demos, stage / "demos", seed=seed, obs_mode=obs_mode, noise=demo_noise,
                                    progress=lambda done: report("demos", done, total, None))
             demo_episodes, demo_frames = summary.episodes, summary.frames
         else:
@@ -131,9 +139,15 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         continued = None if previous is None else {
             "checkpoint": str(continue_from), "steps": steps_done, "optimizer_state": optimizer_continued}
         info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, demo_episodes, demo_frames,
-                              steps_done + steps, batch_size, seed, loss_value, overrides, continued)
+                              steps_done + steps, batch_size, seed, loss_value, overrides, continued,
+                              _noise_fields(demo_noise))
         info.write(stage)
     return info
+
+
+def _noise_fields(noise: DemoNoise | None) -> dict[str, float] | None:
+    """``noise`` as the sidecar records it: its fields, or None for clean demonstrations."""
+    return None if noise is None else dataclasses.asdict(noise)
 
 
 def _continuable(folder: Path, **requested: Any) -> CheckpointInfo:

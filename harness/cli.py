@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import signal
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, Optional, TypeVar
@@ -283,6 +284,8 @@ def train_policy_command(
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
     from harness import train_policy
 
+    signal.signal(signal.SIGTERM, _exit_on_terminate)  # so that a stopped training removes its staging folder
+
     overrides = dict(_parse_mapping(item, "--set", form="KEY=VALUE", json_values=True) for item in config or [])
     if reset_optimizer and continue_from is None:
         raise typer.BadParameter("--reset-optimizer needs --continue-from", param_hint="--reset-optimizer")
@@ -512,6 +515,11 @@ def demo(out: Annotated[Path, typer.Option(help="Folder for the demo's outputs."
                   f"dashboards: {result.gallery}\n[bold]leaderboard: {result.leaderboard.resolve().as_uri()}[/bold]")
     if not result.round_trip_ok:
         raise typer.Exit(code=1)
+
+
+def _exit_on_terminate(signum: int, frame: object) -> None:
+    """Turn SIGTERM into ``SystemExit(128 + signum)``, which runs the clean-up that a plain kill skips."""
+    raise SystemExit(128 + signum)
 
 
 def run() -> None:

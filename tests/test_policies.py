@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 import pickle
 import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -319,3 +325,20 @@ def test_a_multitask_dataset_needs_one_layout(tmp_path):
         train_policy("lerobot-act", ["metaworld:reach-v3", ENV], tmp_path / "mixed", demos=1, steps=1,
                      overrides=TINY_ACT)
     assert not (tmp_path / "mixed").exists()
+
+
+def test_a_terminated_training_leaves_no_staging_folder(tmp_path):
+    tiny = [f"--set={key}={json.dumps(value)}" for key, value in TINY_ACT.items()]
+    command = [str(Path(sys.executable).with_name("failbench")), "train-policy", "--policy", "lerobot-act",
+               "--env", ENV, "--demos", "1", "--steps", "1000000", "--batch-size", "4", *tiny,
+               "--out", str(tmp_path / "ckpt")]
+    training = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env=dict(os.environ, COLUMNS="200"))
+    deadline = time.monotonic() + 120
+    while not any(tmp_path.glob(".ckpt.*.partial/demos/meta/info.json")) and time.monotonic() < deadline:
+        assert training.poll() is None, training.stdout.read()
+        time.sleep(0.2)
+    assert any(tmp_path.glob(".ckpt.*.partial/demos/meta/info.json")), "the demonstrations were never written"
+    training.send_signal(signal.SIGTERM)
+    assert training.wait(timeout=60) == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []  # neither a checkpoint nor a staging folder

@@ -92,6 +92,9 @@ def test_training_on_noisy_demos_records_the_noise_and_continues_only_with_the_s
     continued = train_policy("lerobot-act", ENV, tmp_path / "more", demos=2, steps=1, batch_size=8,
                              overrides=TINY_ACT, continue_from=out, demo_noise=DemoNoise(**noise))
     assert continued.steps == 2 and continued.demo_noise == noise
+    zero = train_policy("lerobot-act", ENV, tmp_path / "zero", demos=2, steps=1, batch_size=8, overrides=TINY_ACT,
+                        demo_noise={"std": 0.0})
+    assert zero.demo_noise is None and _demo_states(tmp_path / "zero").equals(_demo_states(tmp_path / "clean"))
 
 
 def test_the_cli_passes_demo_noise_only_when_asked_and_refuses_a_negative_one(monkeypatch, tmp_path):

@@ -63,8 +63,8 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     that show the way back to the expert's path.
 
     ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, demo noise, batch size,
-    seed and overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its optimizer
-    state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer reproduces a
+    seed and overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its
+    optimizer state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer reproduces a
     continuation of a checkpoint written before optimizer states were saved.
     """
     import torch
@@ -81,6 +81,8 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     env_ids = [env_id] if isinstance(env_id, str) else list(env_id)
     if isinstance(demo_noise, Mapping):
         demo_noise = DemoNoise(**demo_noise)
+    if demo_noise is not None and demo_noise.std == 0:
+        demo_noise = None  # the clean demonstrations, recorded as such
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})
     previous = None if continue_from is None else _continuable(

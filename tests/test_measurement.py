@@ -265,10 +265,13 @@ def test_paired_gaps_compare_named_labels_per_protocol_where_both_ran():
 
 def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the_references_unranked():
     """Two kinds, two protocols of one kind, two seeds: a strong, a weak and a reference detector. Each row's AUC is
-    the mean of its cells' AUCs on their test rollouts, with an interval around it; the reference has no rank."""
+    the mean of its cells' AUCs on their test rollouts, with an interval around it; the reference has no rank,
+    and neither has a detector that covers one of the kind's two protocols, though it scores highest."""
     import pandas as pd
 
     from harness.eval import binary_auc, max_pooled
+    from harness.leaderboard.views import Views
+    from harness.report import Report
     from harness.report.tables import auc_table, pooled_scores, ranking_table
 
     rng = np.random.default_rng(3)
@@ -278,9 +281,11 @@ def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the
         for seed in (0, 1):
             labels = np.r_[np.zeros(30), np.ones(30)]
             for detector, strength, reference in (("strong", 2.0, None), ("weak", 0.3, None),
-                                                  ("oracle", 3.0, "ceiling")):
+                                                  ("oracle", 3.0, "ceiling"), ("narrow", 4.0, None)):
                 if kind == "cross-task" and detector == "weak":
                     continue  # n/a there: one kind covers fewer detectors
+                if detector == "narrow" and protocol != "id: a":
+                    continue  # n/a on one of the kind's two protocols: shown, not ranked, though it scores highest
                 cell = f"{detector}-{protocol}-{seed}"
                 curves = [np.r_[strength * label + rng.normal(size=5), np.nan] for label in labels]
                 cell_aucs[cell] = binary_auc(labels, max_pooled([c[:5] for c in curves]))
@@ -291,12 +296,16 @@ def test_ranking_table_ranks_each_kind_on_the_mean_over_its_cells_and_leaves_the
                              for i, (y, c) in enumerate(zip(labels, curves))]
     cells = pd.DataFrame(cells)
     pooled = pooled_scores(cells, pd.DataFrame(rollouts))
-    assert len(pooled) == 16 * 60 and set(pooled["kind"]) == {"in-domain", "cross-task"}
+    assert len(pooled) == 18 * 60 and set(pooled["kind"]) == {"in-domain", "cross-task"}
     table = ranking_table(pooled)
     assert list(zip(table["kind"], table["detector"])) == [
         ("cross-task", "strong"), ("cross-task", "oracle"),
-        ("in-domain", "strong"), ("in-domain", "weak"), ("in-domain", "oracle")]
-    assert table["rank"].isna().tolist() == [False, True, False, False, True]
+        ("in-domain", "strong"), ("in-domain", "weak"), ("in-domain", "narrow"), ("in-domain", "oracle")]
+    assert table["rank"].isna().tolist() == [False, True, False, False, True, True]
+    narrow = table[table["detector"] == "narrow"].iloc[0]
+    assert narrow["protocols"] == 1 and narrow["auc"] > table["auc"][table["detector"] == "strong"].max()
+    shown = Views({}, Report({"ranking": table}, None), [], []).ranking()
+    assert shown["detector"].tolist()[2:] == ["strong", "weak", "narrow (partial)", "oracle (ceiling)"]
     assert table["rank"].dropna().tolist() == [1, 1, 2]
     row = table[(table["kind"] == "in-domain") & (table["detector"] == "weak")].iloc[0]
     expected = np.mean([cell_aucs[f"weak-{p}-{s}"] for p in ("id: a", "id: b") for s in (0, 1)])

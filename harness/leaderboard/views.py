@@ -81,13 +81,16 @@ class Views:
     # -- the leaderboard tables ------------------------------------------------------------------
     def ranking(self) -> pd.DataFrame:
         """The ranking per protocol kind: rank, detector, mean AUC [95% interval] over the kind's cells, and how
-        many protocols and cells it covers; each kind's references (ceiling, floor) after its ranked rows."""
+        many protocols and cells it covers; after each kind's ranked rows, the detectors that cover only some
+        of its protocols (unranked, marked "partial", ``protocols`` saying how many), then its references
+        (ceiling, floor)."""
         table = self.report.tables.get("ranking", pd.DataFrame())
         if table.empty:
             return pd.DataFrame()
+        labels = [f"{d} ({ref})" if pd.notna(ref) else d if pd.notna(rank) else f"{d} (partial)"
+                  for d, rank, ref in zip(table["detector"], table["rank"], table["reference"])]
         return pd.DataFrame({
-            "kind": table["kind"], "rank": table["rank"],
-            "detector": [d if pd.isna(r) else f"{d} ({r})" for d, r in zip(table["detector"], table["reference"])],
+            "kind": table["kind"], "rank": table["rank"], "detector": labels,
             "AUC [95%]": [_with_interval(a, low, high) for a, low, high in
                           zip(table["auc"], table["auc_low"], table["auc_high"])],
             "protocols": table["protocols"], "cells": table["cells"], "test rollouts": table["rollouts"]})

@@ -129,8 +129,10 @@ def ranking_table(pooled: pd.DataFrame) -> pd.DataFrame:
     bootstrap 95% interval of that mean, the number of protocols and cells it covers, and its ``rank`` among
     the ranked detectors of the kind (1 = highest mean AUC). The reference detectors (``reference``: ceiling,
     floor) are shown but get no rank. Variants (``variant``: ablation rows and swept values of a detector
-    that also runs at its defaults) are left out; the AUC table has them. A detector that is n/a on some
-    protocols of a kind is averaged over fewer of them, which ``protocols`` shows."""
+    that also runs at its defaults) are left out; the AUC table has them. Only detectors that cover every
+    protocol of the kind that the best-covered detector covers are ranked: a mean over fewer protocols (a
+    detector that is n/a elsewhere, such as one that needs sampled chunks) is not comparable. Such a detector
+    is shown after the ranked ones, without a rank, its ``protocols`` saying how many it covers."""
     if "variant" in pooled:  # boards published before the column rank every label
         pooled = pooled[~pooled["variant"].fillna(False).astype(bool)]
     if pooled.empty:
@@ -140,9 +142,12 @@ def ranking_table(pooled: pd.DataFrame) -> pd.DataFrame:
                                                       cells=("cell", "nunique"),
                                                       reference=("reference", "first")).reset_index()
     table = table.merge(counts, on=["kind", "detector"]).rename(columns={"auc_pooled": "auc"})
-    ranked = table["reference"].isna()
+    competing = table["reference"].isna()
+    full_coverage = table["kind"].map(table[competing].groupby("kind")["protocols"].max())
+    ranked = competing & (table["protocols"] == full_coverage)
     table["rank"] = table[ranked].groupby("kind")["auc"].rank(ascending=False, method="min")
-    table = table.assign(_reference=~ranked).sort_values(["kind", "_reference", "auc"], ascending=[True, True, False])
+    table = table.assign(_order=np.select([ranked, competing], [0, 1], 2)).sort_values(
+        ["kind", "_order", "auc"], ascending=[True, True, False])
     return table[RANKING_COLUMNS].reset_index(drop=True).astype({"rank": "Int64"})
 
 

@@ -83,11 +83,12 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         demo_noise = DemoNoise(**demo_noise)
     if demo_noise is not None and demo_noise.std == 0:
         demo_noise = None  # the clean demonstrations, recorded as such
+    noise_fields = None if demo_noise is None else dataclasses.asdict(demo_noise)  # as the sidecar records it
     report = progress or (lambda *args: None)
     overrides = dict(overrides or {})
     previous = None if continue_from is None else _continuable(
         Path(continue_from), policy=policy_id, env=",".join(env_ids), obs_mode=obs_mode, demos=demos,
-        batch_size=batch_size, seed=seed, overrides=overrides, demo_noise=_noise_fields(demo_noise))
+        batch_size=batch_size, seed=seed, overrides=overrides, demo_noise=noise_fields)
     steps_done = 0 if previous is None else previous.steps
     with atomic_directory(out) as stage:
         total = demos * len(env_ids)
@@ -142,14 +143,9 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
             "checkpoint": str(continue_from), "steps": steps_done, "optimizer_state": optimizer_continued}
         info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, demo_episodes, demo_frames,
                               steps_done + steps, batch_size, seed, loss_value, overrides, continued,
-                              _noise_fields(demo_noise))
+                              noise_fields)
         info.write(stage)
     return info
-
-
-def _noise_fields(noise: DemoNoise | None) -> dict[str, float] | None:
-    """``noise`` as the sidecar records it: its fields, or None for clean demonstrations."""
-    return None if noise is None else dataclasses.asdict(noise)
 
 
 def _continuable(folder: Path, **requested: Any) -> CheckpointInfo:

@@ -87,8 +87,8 @@ class Views:
         table = self.report.tables.get("ranking", pd.DataFrame())
         if table.empty:
             return pd.DataFrame()
-        labels = [f"{d} ({ref})" if pd.notna(ref) else d if pd.notna(rank) else f"{d} (partial)"
-                  for d, rank, ref in zip(table["detector"], table["rank"], table["reference"])]
+        labels = [_ranking_label(detector, rank, reference)
+                  for detector, rank, reference in zip(table["detector"], table["rank"], table["reference"])]
         return pd.DataFrame({
             "kind": table["kind"], "rank": table["rank"], "detector": labels,
             "AUC [95%]": [_with_interval(a, low, high) for a, low, high in
@@ -328,6 +328,14 @@ class Views:
         if h.get("notes"):  # the long notes last: a reader meets the ranked table first
             lines += ["## Notes", "", h["notes"].strip(), ""]
         return "\n".join(lines)
+
+
+def _ranking_label(detector: str, rank: object, reference: object) -> str:
+    """A ranking row's name: a reference with its role ("oracle (ceiling)"), a ranked detector as it is, and an
+    unranked one that covers only some of the kind's protocols marked "(partial)"."""
+    if pd.notna(reference):
+        return f"{detector} ({reference})"
+    return detector if pd.notna(rank) else f"{detector} (partial)"
 
 
 def _with_interval(value: float, low: float, high: float) -> str:

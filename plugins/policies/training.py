@@ -64,8 +64,8 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
 
     ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, demo noise, batch size,
     seed and overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its
-    optimizer state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer reproduces a
-    continuation of a checkpoint written before optimizer states were saved.
+    optimizer state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer
+    reproduces a continuation of a checkpoint written before optimizer states were saved.
     """
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps

@@ -7,9 +7,10 @@
 #
 # Every stage resumes (a finished checkpoint is skipped, collect and run skip what is stored). The source, each
 # episode run to its full length (--full-length: success at any step), natural episodes only, no injection:
-#   act, aloha:insertion: LeRobot ACT (state mode) trained on DEMOS scripted demonstrations for ACT_STEPS steps
-#                   on two threads, queried every step with temporal ensembling; 300 episodes of 400 steps at
-#                   50 Hz.
+#   act, aloha:insertion: LeRobot ACT (state mode) trained for ACT_STEPS steps on two threads on DEMOS scripted
+#                   demonstrations recorded under executed-action noise (--demo-noise NOISE --demo-noise-steps
+#                   NOISE_STEPS: the expert's commanded actions are recorded, the perturbed ones run), queried
+#                   every step with temporal ensembling; 300 episodes of 400 steps at 50 Hz.
 # Training uses both cores (TRAIN_THREADS): 1.5x faster than one, and the thread count is part of the recipe,
 # because it changes the weights. Run data: runs/v2-aloha-insertion-act/ (ckpt, store, run;
 # FAILBENCH_V2_ALOHA_INSERTION_ACT_OUT moves it, and then the matrix's [stores] entry must move with it); the
@@ -22,13 +23,16 @@ OUT=${FAILBENCH_V2_ALOHA_INSERTION_ACT_OUT:-runs/v2-aloha-insertion-act}
 STORE=$OUT/store
 DEMOS=100
 ACT_STEPS=20000
+NOISE=0.005
+NOISE_STEPS=5
 TRAIN_THREADS=2
-ACT=$OUT/ckpt/act-insertion-$ACT_STEPS
+ACT=$OUT/ckpt/act-insertion-noise$NOISE-$ACT_STEPS
 
 stage_train() {
   [ -d "$ACT" ] && { echo "checkpoint $ACT exists, skipped"; return; }
   OMP_NUM_THREADS=$TRAIN_THREADS MKL_NUM_THREADS=$TRAIN_THREADS $FB train-policy --policy lerobot-act \
-    --env aloha:insertion --demos $DEMOS --steps $ACT_STEPS --out "$ACT"
+    --env aloha:insertion --demos $DEMOS --steps $ACT_STEPS --demo-noise $NOISE \
+    --demo-noise-steps $NOISE_STEPS --out "$ACT"
 }
 act() {  # act EPISODES SEED, on one core
   $FB collect --env aloha:insertion --policy "lerobot-act:$ACT" --name act \

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# failbench v2, Tri-Info's triplet against all eight metrics and its window and k sweeps out of distribution
-# (G2), PyBullet -> ManiSkill for the ACT and the noisy expert (benchmarks/suites/v2-sim2sim-ablations.toml), on
-# the sim-to-sim suite's store.
+# failbench v2, Tri-Info's ablations out of distribution (G2): the triplet against all eight metrics, its
+# window and k sweeps, and GRU against LogReg per metric, PyBullet -> ManiSkill for the ACT and the noisy expert
+# (benchmarks/suites/v2-sim2sim-ablations.toml), on the sim-to-sim suite's store.
 #
 #   bash benchmarks/suites/v2-sim2sim-ablations.sh [train|collect|run|publish|all]   (default: all)
 #

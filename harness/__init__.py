@@ -67,7 +67,8 @@ def train_policy(policy_id: str, env_id: str | list[str], out: Any, /, **options
 
     The built-in LeRobot policies take ``demos``, ``steps``, ``batch_size``, ``seed``, ``obs_mode``,
     ``overrides`` (LeRobot config fields), ``demo_noise`` (``{"std", "correlation_steps"}`` of noise on the
-    expert's executed actions) and ``progress(stage, done, total, loss)``, and return what was trained
+    expert's executed actions), ``ema_decay`` (save the weights' moving average), ``continue_from`` and
+    ``progress(stage, done, total, loss)``, and return what was trained
     (``demos``, ``demo_frames``, ``steps``, ``final_loss``).
     """
     return _registry().trainer(policy_id)(policy_id, env_id, out, **options)

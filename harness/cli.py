@@ -280,6 +280,9 @@ def train_policy_command(
              "commanded ones are recorded; 0 records clean demonstrations.")] = 0.0,
     demo_noise_steps: Annotated[float, typer.Option(
         help="Correlation time of that noise in steps (1: independent per step).")] = 1.0,
+    ema_decay: Annotated[Optional[float], typer.Option(
+        help="Save the exponential moving average of the weights with this decay per step (e.g. 0.999) "
+             "instead of the last step's weights.")] = None,
 ) -> None:
     """Record expert demonstrations as a LeRobot dataset, train a LeRobot policy on them, save a checkpoint."""
     from harness import train_policy
@@ -295,6 +298,8 @@ def train_policy_command(
         raise typer.BadParameter("--demo-noise must be >= 0 and --demo-noise-steps >= 1", param_hint="--demo-noise")
     if demo_noise > 0:
         options["demo_noise"] = {"std": demo_noise, "correlation_steps": demo_noise_steps}
+    if ema_decay is not None:
+        options["ema_decay"] = ema_decay
     with _bar("loss") as bar:
         tasks = {"demos": bar.add_task("recording demos", total=demos * len(env), loss=""),
                  "train": bar.add_task("training", total=steps, loss="")}

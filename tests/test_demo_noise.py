@@ -97,7 +97,7 @@ def test_training_on_noisy_demos_records_the_noise_and_continues_only_with_the_s
     assert zero.demo_noise is None and _demo_states(tmp_path / "zero").equals(_demo_states(tmp_path / "clean"))
 
 
-def test_the_cli_passes_demo_noise_only_when_asked_and_refuses_a_negative_one(monkeypatch, tmp_path):
+def test_the_cli_passes_demo_noise_and_ema_decay_only_when_asked_and_refuses_a_negative_noise(monkeypatch, tmp_path):
     from typer.testing import CliRunner
 
     import harness
@@ -118,3 +118,5 @@ def test_the_cli_passes_demo_noise_only_when_asked_and_refuses_a_negative_one(mo
     assert "demo_noise" not in calls[0] and calls[1]["demo_noise"] == {"std": 0.02, "correlation_steps": 8.0}
     refused = runner.invoke(app, [*command, "--demo-noise", "-0.1"], terminal_width=200)
     assert refused.exit_code == 2 and "--demo-noise must be >= 0" in refused.output and len(calls) == 2
+    assert runner.invoke(app, [*command, "--ema-decay", "0.999"]).exit_code == 0
+    assert "ema_decay" not in calls[0] and calls[2]["ema_decay"] == 0.999 and "demo_noise" not in calls[2]

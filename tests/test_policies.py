@@ -99,6 +99,50 @@ def test_training_continues_a_checkpoint_on_its_demos_and_records_the_total(act_
     assert not (tmp_path / "x").exists()
 
 
+def test_a_moving_average_of_the_weights_is_saved_and_continued_from_the_raw_weights(diffusion_checkpoint, tmp_path):
+    def weights(folder: Path, name: str = "model.safetensors") -> dict[str, np.ndarray]:
+        return load_file(folder / name)
+
+    def gap(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> float:
+        assert a.keys() == b.keys()
+        return max(float(np.abs(a[k] - b[k]).max()) for k in a)
+
+    averaged = tmp_path / "averaged"
+    info = train_policy("lerobot-diffusion", ENV, averaged, demos=2, steps=3, batch_size=8, overrides=TINY_DIFFUSION,
+                        ema_decay=0.5)
+    assert info.ema_decay == 0.5 and CheckpointInfo.read(averaged) == info
+    raw = weights(averaged, "training_weights.safetensors")
+    assert gap(raw, weights(diffusion_checkpoint)) == 0  # the average leaves the training itself unchanged
+    assert gap(weights(averaged), raw) > 0
+    assert CheckpointInfo.read(diffusion_checkpoint).ema_decay is None
+    assert not (diffusion_checkpoint / "training_weights.safetensors").exists()
+    # A continuation trains on from the raw weights; its average starts from the saved (averaged) weights.
+    held = train_policy("lerobot-diffusion", ENV, tmp_path / "held", demos=2, steps=1, batch_size=8,
+                        overrides=TINY_DIFFUSION, continue_from=averaged, ema_decay=1 - 1e-9)
+    assert held.steps == 4
+    assert gap(weights(tmp_path / "held"), weights(averaged)) < 1e-6
+    plain = train_policy("lerobot-diffusion", ENV, tmp_path / "plain", demos=2, steps=1, batch_size=8,
+                         overrides=TINY_DIFFUSION, continue_from=averaged)
+    assert plain.ema_decay is None and not (tmp_path / "plain" / "training_weights.safetensors").exists()
+    assert gap(weights(tmp_path / "plain"), weights(tmp_path / "held", "training_weights.safetensors")) == 0
+    at_raw = tmp_path / "at-raw"  # the same checkpoint holding its raw weights, as one without an average would
+    shutil.copytree(averaged, at_raw)
+    (at_raw / "training_weights.safetensors").replace(at_raw / "model.safetensors")
+    train_policy("lerobot-diffusion", ENV, tmp_path / "from-raw", demos=2, steps=1, batch_size=8,
+                 overrides=TINY_DIFFUSION, continue_from=at_raw)
+    assert gap(weights(tmp_path / "plain"), weights(tmp_path / "from-raw")) == 0
+    # From a checkpoint without an average, the average starts at its weights.
+    started = train_policy("lerobot-diffusion", ENV, tmp_path / "started", demos=2, steps=1, batch_size=8,
+                           overrides=TINY_DIFFUSION, continue_from=diffusion_checkpoint, ema_decay=1 - 1e-9)
+    assert started.ema_decay == 1 - 1e-9
+    assert gap(weights(tmp_path / "started"), weights(diffusion_checkpoint)) < 1e-6
+    for decay in (0.0, 1.0):
+        with pytest.raises(ConfigurationError, match="ema_decay must lie in"):
+            train_policy("lerobot-diffusion", ENV, tmp_path / "x", demos=2, steps=1, overrides=TINY_DIFFUSION,
+                         ema_decay=decay)
+    assert not (tmp_path / "x").exists()
+
+
 def test_chunked_act_holds_the_call_embeddings_over_its_steps(act_checkpoint):
     result = _episode(PolicyRef("lerobot-act", str(act_checkpoint), (("temporal_ensemble_coeff", None),)))
     h, T = result.exec_horizon, result.length

@@ -8,6 +8,8 @@ A checkpoint folder holds what LeRobot itself saves, plus one sidecar::
     CKPT/policy_postprocessor.json       + *.safetensors: the action unnormaliser
     CKPT/failbench_policy.json           policy id, env, obs mode, training facts (demos, steps, seed, loss)
     CKPT/optimizer_state.pt              the optimizer's state, for ``train-policy --continue-from``
+    CKPT/training_weights.safetensors    with ``--ema-decay`` only: the raw weights (model.safetensors holds
+                                         their moving average), for ``--continue-from``
     CKPT/demos/                          the LeRobotDataset v3.0 of expert demonstrations it was trained on
 
 Default sizes (from measurements on the 2-core machine): ACT dim_model 256,
@@ -63,6 +65,8 @@ class CheckpointInfo:
     #: The noise on the expert's executed actions while its demonstrations were recorded
     #: (:class:`plugins.policies.demo_noise.DemoNoise`'s fields); None for clean demonstrations.
     demo_noise: dict[str, float] | None = None
+    #: The decay of the weights' moving average saved as the weights; None when the last step's weights are.
+    ema_decay: float | None = None
 
     @property
     def envs(self) -> list[str]:

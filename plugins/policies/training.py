@@ -13,6 +13,13 @@ for the folder layout and the default sizes.
 Undertrained checkpoints (fewer ``steps`` or ``demos``) are how failbench
 gets policies with natural failures; see the README's recipe.
 
+``ema_decay`` keeps an exponential moving average of the weights over the
+training steps (as the Diffusion Policy paper trains) and saves the average as
+the checkpoint's weights: a constant learning rate leaves the last step's
+weights a noisy draw around where training has got to, and the average is
+the smoother estimate. The raw weights are saved beside it
+(``training_weights.safetensors``) so that a continuation resumes from them.
+
 A budget can grow without starting over: ``continue_from`` trains an existing
 checkpoint further, on its own demonstrations, from its weights and (when the
 checkpoint saved it, as every checkpoint written here does) its optimizer
@@ -23,6 +30,7 @@ a bit-identical copy of N + M steps from scratch.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import random
@@ -45,13 +53,16 @@ TrainProgress = Callable[[str, int, int, "float | None"], None]
 GRAD_CLIP_NORM = 10.0
 #: The optimizer's state, saved beside the weights so that training can be continued (``continue_from``).
 OPTIMIZER_STATE = "optimizer_state.pt"
+#: The raw weights of a checkpoint whose ``model.safetensors`` holds their moving average (``ema_decay``).
+TRAINING_WEIGHTS = "training_weights.safetensors"
 
 
 def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *, demos: int = 50, steps: int = 2000,
                  batch_size: int = 32, seed: int = 0, obs_mode: ObsMode = "state",
                  overrides: dict[str, Any] | None = None, progress: TrainProgress | None = None,
                  continue_from: str | Path | None = None, reset_optimizer: bool = False,
-                 demo_noise: DemoNoise | Mapping[str, float] | None = None) -> CheckpointInfo:
+                 demo_noise: DemoNoise | Mapping[str, float] | None = None,
+                 ema_decay: float | None = None) -> CheckpointInfo:
     """Record demonstrations, train ``policy_id`` (``lerobot-act`` or ``lerobot-diffusion``) and save it at ``out``.
 
     ``env_id`` may list several envs: a multitask policy, trained on ``demos``
@@ -60,12 +71,15 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     config fields (``dim_model``, ``down_dims``, ``chunk_size``, ...). ``out`` must not exist.
     ``demo_noise`` perturbs the expert's executed actions while its commanded
     ones are recorded (:mod:`plugins.policies.demo_noise`), for demonstrations
-    that show the way back to the expert's path.
+    that show the way back to the expert's path. ``ema_decay`` (in (0, 1)) saves the weights' exponential
+    moving average, updated after every step, as the checkpoint's weights.
 
     ``continue_from`` names a checkpoint of the same policy, envs, obs mode, demos, demo noise, batch size,
     seed and overrides; its ``steps`` more steps are trained and the new checkpoint records the total. Its
     optimizer state is restored unless ``reset_optimizer`` (or the checkpoint has none): a fresh optimizer
-    reproduces a continuation of a checkpoint written before optimizer states were saved.
+    reproduces a continuation of a checkpoint written before optimizer states were saved. A continuation
+    trains from the checkpoint's raw weights; with ``ema_decay`` its average starts from the checkpoint's
+    saved weights (the previous average, or the raw weights of a checkpoint trained without one).
     """
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps
@@ -77,6 +91,8 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         raise FileExistsError(f"{out}: already exists; choose a new checkpoint folder")
     if steps < 1 or batch_size < 1:
         raise ConfigurationError(f"steps and batch_size must be >= 1, got {steps} and {batch_size}")
+    if ema_decay is not None and not 0 < ema_decay < 1:
+        raise ConfigurationError(f"ema_decay must lie in (0, 1), got {ema_decay}")
     policy_type(policy_id)
     env_ids = [env_id] if isinstance(env_id, str) else list(env_id)
     if isinstance(demo_noise, Mapping):
@@ -109,6 +125,9 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
         policy_class = get_policy_class(config.type)
         policy = policy_class(config) if previous is None else policy_class.from_pretrained(
             str(continue_from), config=config, local_files_only=True)
+        average = None if ema_decay is None else WeightAverage(policy, ema_decay)
+        if previous is not None and (Path(continue_from) / TRAINING_WEIGHTS).exists():
+            _load_weights(policy, Path(continue_from) / TRAINING_WEIGHTS)
         preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
         optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
         saved_state = None if previous is None else Path(continue_from) / OPTIMIZER_STATE
@@ -126,6 +145,8 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(policy.parameters(), GRAD_CLIP_NORM)
                 optimizer.step()
+                if average is not None:
+                    average.update(policy)
                 step += 1
                 loss_value = float(loss.detach())
                 report("train", step, steps, loss_value)
@@ -135,7 +156,11 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
             raise FloatingPointError(f"{policy_id} on {', '.join(env_ids)}: training loss became {loss_value} at "
                                      f"step {step}")
         policy.eval()
-        policy.save_pretrained(stage)
+        if average is None:
+            policy.save_pretrained(stage)
+        else:
+            average.model.save_pretrained(stage)
+            _save_weights(policy, stage / TRAINING_WEIGHTS)
         preprocess.save_pretrained(stage)
         postprocess.save_pretrained(stage)
         torch.save(optimizer.state_dict(), stage / OPTIMIZER_STATE)
@@ -143,9 +168,44 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
             "checkpoint": str(continue_from), "steps": steps_done, "optimizer_state": optimizer_continued}
         info = CheckpointInfo(policy_id, ",".join(env_ids), obs_mode, demo_episodes, demo_frames,
                               steps_done + steps, batch_size, seed, loss_value, overrides, continued,
-                              noise_fields)
+                              noise_fields, ema_decay)
         info.write(stage)
     return info
+
+
+class WeightAverage:
+    """An exponential moving average of a model's floating-point weights (buffers that are not are copied).
+
+    ``model`` is a copy of the tracked model taken at construction, so the average starts from its weights;
+    :meth:`update` moves it ``1 - decay`` of the way to the tracked model's current weights.
+    """
+
+    def __init__(self, model: Any, decay: float) -> None:
+        self.decay = float(decay)
+        self.model = copy.deepcopy(model)
+
+    def update(self, model: Any) -> None:
+        import torch
+
+        with torch.no_grad():
+            current = model.state_dict()
+            for name, averaged in self.model.state_dict().items():
+                if averaged.is_floating_point():
+                    averaged.lerp_(current[name], 1.0 - self.decay)
+                else:
+                    averaged.copy_(current[name])
+
+
+def _save_weights(model: Any, path: Path) -> None:
+    from safetensors.torch import save_model
+
+    save_model(model, str(path))
+
+
+def _load_weights(model: Any, path: Path) -> None:
+    from safetensors.torch import load_model
+
+    load_model(model, str(path))
 
 
 def _continuable(folder: Path, **requested: Any) -> CheckpointInfo:

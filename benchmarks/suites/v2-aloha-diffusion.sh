@@ -9,8 +9,9 @@
 #   diffusion, aloha:transfer_cube: LeRobot Diffusion Policy (state mode: the 14 joints and the cube's pose),
 #                   trained for DP_STEPS steps on 50 scripted demonstrations recorded under executed-action
 #                   noise (--demo-noise NOISE --demo-noise-steps NOISE_STEPS: the expert's commanded actions
-#                   are recorded, the perturbed ones run), 8 steps executed per call, 16 sampled chunks per call;
-#                   300 episodes of 400 steps at 50 Hz.
+#                   are recorded, the perturbed ones run), then continued EMA_ROUNDS times by EMA_STEPS steps
+#                   keeping the weights' moving average (--ema-decay EMA), which the checkpoint holds; 8 steps
+#                   executed per call, 16 sampled chunks per call; 300 episodes of 400 steps at 50 Hz.
 # Run data: runs/v2-aloha-diffusion/ (ckpt, store, run; FAILBENCH_V2_ALOHA_DIFFUSION_OUT moves it, and then the
 # matrix's [stores] entry must move with it); the board: leaderboards/v2-aloha-diffusion/.
 set -euo pipefail
@@ -22,12 +23,25 @@ STORE=$OUT/store
 DP_STEPS=16000
 NOISE=0.015
 NOISE_STEPS=10
-DP=$OUT/ckpt/diffusion-transfer-$DP_STEPS
+EMA=0.999
+EMA_STEPS=4000
+EMA_ROUNDS=2
+RECIPE=(--policy lerobot-diffusion --env aloha:transfer_cube --demos 50 --demo-noise $NOISE
+        --demo-noise-steps $NOISE_STEPS)
+averaged() { echo "$OUT/ckpt/diffusion-transfer-$((DP_STEPS + EMA_STEPS * $1))-ema"; }  # after round $1
+DP=$(averaged $EMA_ROUNDS)
 
 stage_train() {  # one core
-  [ -d "$DP" ] && { echo "checkpoint $DP exists, skipped"; return; }
-  $FB train-policy --policy lerobot-diffusion --env aloha:transfer_cube --demos 50 --steps $DP_STEPS \
-    --demo-noise $NOISE --demo-noise-steps $NOISE_STEPS --out "$DP"
+  local previous=$OUT/ckpt/diffusion-transfer-$DP_STEPS next round
+  if [ -d "$previous" ]; then echo "checkpoint $previous exists, skipped"
+  else $FB train-policy "${RECIPE[@]}" --steps $DP_STEPS --out "$previous"; fi
+  for round in $(seq 1 $EMA_ROUNDS); do
+    next=$(averaged "$round")
+    if [ -d "$next" ]; then echo "checkpoint $next exists, skipped"
+    else $FB train-policy "${RECIPE[@]}" --steps $EMA_STEPS --continue-from "$previous" --ema-decay $EMA \
+      --out "$next"; fi
+    previous=$next
+  done
 }
 diffusion() {  # diffusion EPISODES SEED, on one core
   $FB collect --env aloha:transfer_cube --policy "lerobot-diffusion:$DP" --name diffusion \

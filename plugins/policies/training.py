@@ -85,6 +85,7 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
     from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+    from safetensors.torch import load_model, save_model
 
     out = Path(out)
     if out.exists():
@@ -127,7 +128,7 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
             str(continue_from), config=config, local_files_only=True)
         average = None if ema_decay is None else WeightAverage(policy, ema_decay)
         if previous is not None and (Path(continue_from) / TRAINING_WEIGHTS).exists():
-            _load_weights(policy, Path(continue_from) / TRAINING_WEIGHTS)
+            load_model(policy, str(Path(continue_from) / TRAINING_WEIGHTS))
         preprocess, postprocess = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
         optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
         saved_state = None if previous is None else Path(continue_from) / OPTIMIZER_STATE
@@ -160,7 +161,7 @@ def train_policy(policy_id: str, env_id: str | Sequence[str], out: str | Path, *
             policy.save_pretrained(stage)
         else:
             average.model.save_pretrained(stage)
-            _save_weights(policy, stage / TRAINING_WEIGHTS)
+            save_model(policy, str(stage / TRAINING_WEIGHTS))
         preprocess.save_pretrained(stage)
         postprocess.save_pretrained(stage)
         torch.save(optimizer.state_dict(), stage / OPTIMIZER_STATE)
@@ -194,18 +195,6 @@ class WeightAverage:
                     averaged.lerp_(current[name], 1.0 - self.decay)
                 else:
                     averaged.copy_(current[name])
-
-
-def _save_weights(model: Any, path: Path) -> None:
-    from safetensors.torch import save_model
-
-    save_model(model, str(path))
-
-
-def _load_weights(model: Any, path: Path) -> None:
-    from safetensors.torch import load_model
-
-    load_model(model, str(path))
 
 
 def _continuable(folder: Path, **requested: Any) -> CheckpointInfo:

@@ -28,21 +28,9 @@ EMA_STEPS=4000
 EMA_ROUNDS=2
 RECIPE=(--policy lerobot-diffusion --env aloha:transfer_cube --demos 50 --demo-noise $NOISE
         --demo-noise-steps $NOISE_STEPS)
-averaged() { echo "$OUT/ckpt/diffusion-transfer-$((DP_STEPS + EMA_STEPS * $1))-ema"; }  # after round $1
-DP=$(averaged $EMA_ROUNDS)
+CKPT=diffusion-transfer
+source benchmarks/suites/averaged_training.sh
 
-stage_train() {  # one core
-  local previous=$OUT/ckpt/diffusion-transfer-$DP_STEPS next round
-  if [ -d "$previous" ]; then echo "checkpoint $previous exists, skipped"
-  else $FB train-policy "${RECIPE[@]}" --steps $DP_STEPS --out "$previous"; fi
-  for round in $(seq 1 $EMA_ROUNDS); do
-    next=$(averaged "$round")
-    if [ -d "$next" ]; then echo "checkpoint $next exists, skipped"
-    else $FB train-policy "${RECIPE[@]}" --steps $EMA_STEPS --continue-from "$previous" --ema-decay $EMA \
-      --out "$next"; fi
-    previous=$next
-  done
-}
 diffusion() {  # diffusion EPISODES SEED, on one core
   $FB collect --env aloha:transfer_cube --policy "lerobot-diffusion:$DP" --name diffusion \
     --episodes "$1" --seed "$2" --inject none --max-steps 400 --full-length --workers 1 --out "$STORE"

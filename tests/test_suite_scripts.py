@@ -1,0 +1,51 @@
+"""The suite scripts in benchmarks/suites/ parse, name files that exist, and the shared averaged training stage
+trains each checkpoint once, in order, each continuing the one before (run against a stand-in ``failbench``)."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE_SCRIPTS = sorted((ROOT / "benchmarks" / "suites").glob("*.sh"))
+
+
+@pytest.mark.parametrize("script", SUITE_SCRIPTS, ids=[path.stem for path in SUITE_SCRIPTS])
+def test_every_suite_script_parses_and_names_existing_suite_files(script):
+    subprocess.run(["bash", "-n", str(script)], check=True)
+    named = set(re.findall(r"benchmarks/suites/[\w.-]+\.(?:sh|toml|md|py)", script.read_text()))
+    missing = sorted(path for path in named if not (ROOT / path).exists())
+    assert not missing, f"{script.name} names files that do not exist: {missing}"
+
+
+def test_the_averaged_training_stage_chains_its_rounds_and_skips_finished_checkpoints(tmp_path):
+    log = tmp_path / "calls.log"
+    stand_in = tmp_path / "failbench"  # records its arguments and makes the --out folder, as a finished run does
+    stand_in.write_text(f'#!/usr/bin/env bash\necho "$*" >> {log}\n'
+                        'while [ $# -gt 0 ]; do [ "$1" = --out ] && mkdir -p "$2"; shift; done\n')
+    stand_in.chmod(0o755)
+    stage = ("set -euo pipefail; FB={fb}; OUT={out}; CKPT=dp-task; DP_STEPS=100; EMA=0.99; EMA_STEPS=10; "
+             "EMA_ROUNDS=2; RECIPE=(--policy p --env e:t --demos 3); source {shared}; echo \"final $DP\"; "
+             "stage_train").format(fb=stand_in, out=tmp_path / "out",
+                                   shared=ROOT / "benchmarks" / "suites" / "averaged_training.sh")
+
+    first = subprocess.run(["bash", "-c", stage], check=True, capture_output=True, text=True)
+    ckpt = tmp_path / "out" / "ckpt"
+    assert f"final {ckpt}/dp-task-120-ema" in first.stdout
+    assert log.read_text().splitlines() == [
+        f"train-policy --policy p --env e:t --demos 3 --steps 100 --out {ckpt}/dp-task-100",
+        f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-100 "
+        f"--ema-decay 0.99 --out {ckpt}/dp-task-110-ema",
+        f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-110-ema "
+        f"--ema-decay 0.99 --out {ckpt}/dp-task-120-ema",
+    ]
+
+    log.unlink()
+    (ckpt / "dp-task-120-ema").rmdir()  # a stage stopped before its last round resumes there
+    subprocess.run(["bash", "-c", stage], check=True, capture_output=True, text=True)
+    assert log.read_text().splitlines() == [
+        f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-110-ema "
+        f"--ema-decay 0.99 --out {ckpt}/dp-task-120-ema"]

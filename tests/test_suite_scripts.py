@@ -1,5 +1,6 @@
-"""The suite scripts in benchmarks/suites/ parse, name files that exist, and the shared averaged training stage
-trains each checkpoint once, in order, each continuing the one before (run against a stand-in ``failbench``)."""
+"""The suite scripts in benchmarks/suites/ parse and name files that exist; the shared stages (run against a
+stand-in ``failbench``) do what their suites' notes say: the averaged training trains each checkpoint once, in
+order, each continuing the one before, and the ALOHA collection collects seeds 0-299 in two lanes."""
 
 from __future__ import annotations
 
@@ -21,12 +22,18 @@ def test_every_suite_script_parses_and_names_existing_suite_files(script):
     assert not missing, f"{script.name} names files that do not exist: {missing}"
 
 
-def test_the_averaged_training_stage_chains_its_rounds_and_skips_finished_checkpoints(tmp_path):
+def _stand_in_failbench(tmp_path: Path) -> tuple[Path, Path]:
+    """A ``failbench`` that appends its arguments to a log and makes its --out folder, as a finished run does."""
     log = tmp_path / "calls.log"
-    stand_in = tmp_path / "failbench"  # records its arguments and makes the --out folder, as a finished run does
+    stand_in = tmp_path / "failbench"
     stand_in.write_text(f'#!/usr/bin/env bash\necho "$*" >> {log}\n'
                         'while [ $# -gt 0 ]; do [ "$1" = --out ] && mkdir -p "$2"; shift; done\n')
     stand_in.chmod(0o755)
+    return stand_in, log
+
+
+def test_the_averaged_training_stage_chains_its_rounds_and_skips_finished_checkpoints(tmp_path):
+    stand_in, log = _stand_in_failbench(tmp_path)
     stage = ("set -euo pipefail; FB={fb}; OUT={out}; CKPT=dp-task; DP_STEPS=100; EMA=0.99; EMA_STEPS=10; "
              "EMA_ROUNDS=2; RECIPE=(--policy p --env e:t --demos 3); source {shared}; echo \"final $DP\"; "
              "stage_train").format(fb=stand_in, out=tmp_path / "out",
@@ -49,3 +56,15 @@ def test_the_averaged_training_stage_chains_its_rounds_and_skips_finished_checkp
     assert log.read_text().splitlines() == [
         f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-110-ema "
         f"--ema-decay 0.99 --out {ckpt}/dp-task-120-ema"]
+
+
+def test_the_aloha_collection_stage_collects_seeds_0_to_299_in_two_lanes_of_its_source(tmp_path):
+    stand_in, log = _stand_in_failbench(tmp_path)
+    stage = ("set -euo pipefail; FB={fb}; STORE={store}; SOURCE=(--env aloha:insertion --policy 'kind:a ckpt' "
+             "--name act); source {shared}; stage_collect").format(
+                 fb=stand_in, store=tmp_path / "store", shared=ROOT / "benchmarks" / "suites" / "aloha_collection.sh")
+    subprocess.run(["bash", "-c", stage], check=True, capture_output=True, text=True)
+    lanes = sorted(log.read_text().splitlines())
+    assert lanes == [f"collect --env aloha:insertion --policy kind:a ckpt --name act --episodes 150 --seed {seed} "
+                     f"--inject none --max-steps 400 --full-length --workers 1 --out {tmp_path / 'store'}"
+                     for seed in (0, 150)]

@@ -31,15 +31,8 @@ RECIPE=(--policy lerobot-diffusion --env aloha:transfer_cube --demos 50 --demo-n
 CKPT=diffusion-transfer
 source benchmarks/suites/averaged_training.sh
 
-diffusion() {  # diffusion EPISODES SEED, on one core
-  $FB collect --env aloha:transfer_cube --policy "lerobot-diffusion:$DP" --name diffusion \
-    --episodes "$1" --seed "$2" --inject none --max-steps 400 --full-length --workers 1 --out "$STORE"
-}
-stage_collect() {  # two lanes of one core each
-  diffusion 150 0 & local first=$!
-  diffusion 150 150 & local second=$!
-  wait $first; wait $second
-}
+SOURCE=(--env aloha:transfer_cube --policy "lerobot-diffusion:$DP" --name diffusion)
+source benchmarks/suites/aloha_collection.sh
 stage_run() { $FB run benchmarks/suites/v2-aloha-diffusion.toml --out "$OUT/run" --workers 2; }
 stage_publish() {
   $FB publish "$OUT/run" --out leaderboards/v2-aloha-diffusion \

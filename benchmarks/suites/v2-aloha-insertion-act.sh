@@ -34,15 +34,8 @@ stage_train() {
     --env aloha:insertion --demos $DEMOS --steps $ACT_STEPS --demo-noise $NOISE \
     --demo-noise-steps $NOISE_STEPS --out "$ACT"
 }
-act() {  # act EPISODES SEED, on one core
-  $FB collect --env aloha:insertion --policy "lerobot-act:$ACT" --name act \
-    --episodes "$1" --seed "$2" --inject none --max-steps 400 --full-length --workers 1 --out "$STORE"
-}
-stage_collect() {  # two lanes of one core each
-  act 150 0 & local first=$!
-  act 150 150 & local second=$!
-  wait $first; wait $second
-}
+SOURCE=(--env aloha:insertion --policy "lerobot-act:$ACT" --name act)
+source benchmarks/suites/aloha_collection.sh
 stage_run() { $FB run benchmarks/suites/v2-aloha-insertion-act.toml --out "$OUT/run" --workers 2; }
 stage_publish() {
   $FB publish "$OUT/run" --out leaderboards/v2-aloha-insertion-act --name "failbench v2: ACT on ALOHA insertion" \

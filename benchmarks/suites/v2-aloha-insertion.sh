@@ -19,15 +19,8 @@ FB=.venv/bin/failbench
 OUT=${FAILBENCH_V2_ALOHA_INSERTION_OUT:-runs/v2-aloha-insertion}
 STORE=$OUT/store
 stage_train() { echo "v2-aloha-insertion: a policy-free source, nothing to train (ACT: benchmarks/suites/v2-aloha-insertion-act.sh)"; }
-noisy_expert() {  # noisy_expert EPISODES SEED, on one core
-  $FB collect --env aloha:insertion --policy scripted --option noise=0.005 --name scripted-noisy \
-    --episodes "$1" --seed "$2" --inject none --max-steps 400 --full-length --workers 1 --out "$STORE"
-}
-stage_collect() {  # two lanes of one core each
-  noisy_expert 150 0 & local first=$!
-  noisy_expert 150 150 & local second=$!
-  wait $first; wait $second
-}
+SOURCE=(--env aloha:insertion --policy scripted --option noise=0.005 --name scripted-noisy)
+source benchmarks/suites/aloha_collection.sh
 stage_run() { $FB run benchmarks/suites/v2-aloha-insertion.toml --out "$OUT/run" --workers 2; }
 stage_publish() {
   $FB publish "$OUT/run" --out leaderboards/v2-aloha-insertion --name "failbench v2: ALOHA insertion, the noisy expert" \

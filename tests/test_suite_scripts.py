@@ -23,13 +23,19 @@ def test_every_suite_script_parses_and_names_existing_suite_files(script):
 
 
 def _stand_in_failbench(tmp_path: Path) -> tuple[Path, Path]:
-    """A ``failbench`` that appends its arguments to a log and makes its --out folder, as a finished run does."""
+    """A ``failbench`` that logs each call's arguments (one line a call, each argument ended by a unit separator,
+    so word splitting shows; one append a call, as two lanes call at once) and makes its --out folder, as a finished run does."""
     log = tmp_path / "calls.log"
     stand_in = tmp_path / "failbench"
-    stand_in.write_text(f'#!/usr/bin/env bash\necho "$*" >> {log}\n'
+    stand_in.write_text(f'#!/usr/bin/env bash\ncall=$(printf "%s\\037" "$@"); echo "$call" >> {log}\n'
                         'while [ $# -gt 0 ]; do [ "$1" = --out ] && mkdir -p "$2"; shift; done\n')
     stand_in.chmod(0o755)
     return stand_in, log
+
+
+def _calls(log: Path) -> list[list[str]]:
+    """The stand-in's calls, each as its argument list."""
+    return [line.split("\037")[:-1] for line in log.read_text().splitlines()]
 
 
 def test_the_averaged_training_stage_chains_its_rounds_and_skips_finished_checkpoints(tmp_path):
@@ -42,20 +48,19 @@ def test_the_averaged_training_stage_chains_its_rounds_and_skips_finished_checkp
     first = subprocess.run(["bash", "-c", stage], check=True, capture_output=True, text=True)
     ckpt = tmp_path / "out" / "ckpt"
     assert f"final {ckpt}/dp-task-120-ema" in first.stdout
-    assert log.read_text().splitlines() == [
+    assert _calls(log) == [call.split() for call in [
         f"train-policy --policy p --env e:t --demos 3 --steps 100 --out {ckpt}/dp-task-100",
         f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-100 "
         f"--ema-decay 0.99 --out {ckpt}/dp-task-110-ema",
         f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-110-ema "
         f"--ema-decay 0.99 --out {ckpt}/dp-task-120-ema",
-    ]
+    ]]
 
     log.unlink()
     (ckpt / "dp-task-120-ema").rmdir()  # a stage stopped before its last round resumes there
     subprocess.run(["bash", "-c", stage], check=True, capture_output=True, text=True)
-    assert log.read_text().splitlines() == [
-        f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from {ckpt}/dp-task-110-ema "
-        f"--ema-decay 0.99 --out {ckpt}/dp-task-120-ema"]
+    assert _calls(log) == [(f"train-policy --policy p --env e:t --demos 3 --steps 10 --continue-from "
+                            f"{ckpt}/dp-task-110-ema --ema-decay 0.99 --out {ckpt}/dp-task-120-ema").split()]
 
 
 def test_the_aloha_collection_stage_collects_seeds_0_to_299_in_two_lanes_of_its_source(tmp_path):
@@ -64,7 +69,7 @@ def test_the_aloha_collection_stage_collects_seeds_0_to_299_in_two_lanes_of_its_
              "--name act); source {shared}; stage_collect").format(
                  fb=stand_in, store=tmp_path / "store", shared=ROOT / "benchmarks" / "suites" / "aloha_collection.sh")
     subprocess.run(["bash", "-c", stage], check=True, capture_output=True, text=True)
-    lanes = sorted(log.read_text().splitlines())
-    assert lanes == [f"collect --env aloha:insertion --policy kind:a ckpt --name act --episodes 150 --seed {seed} "
-                     f"--inject none --max-steps 400 --full-length --workers 1 --out {tmp_path / 'store'}"
-                     for seed in (0, 150)]
+    lanes = sorted(_calls(log))  # the policy argument holds a space, so it stays one argument only if quoted
+    assert lanes == [["collect", "--env", "aloha:insertion", "--policy", "kind:a ckpt", "--name", "act",
+                      *f"--episodes 150 --seed {seed} --inject none --max-steps 400 --full-length --workers 1 "
+                       f"--out {tmp_path / 'store'}".split()] for seed in (0, 150)]
